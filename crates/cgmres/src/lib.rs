@@ -1,0 +1,1 @@
+//! C/GMRES nonlinear model predictive control (placeholder; being written under issue 3).

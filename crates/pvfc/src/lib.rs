@@ -1,0 +1,1 @@
+//! pvfc: stabilizing predictive visual feedback control for fixed-camera systems.
