@@ -1,0 +1,86 @@
+//! The torque law (16) and the joint velocity reference `q̇_d = J_b†(q) u_d` (SPEC §6).
+
+use crate::arm::{jacobian_pinv_apply, Manipulator};
+use crate::error::Error;
+use crate::error_system::adjoint_inv_transpose_apply;
+use crate::se3::{adjoint_apply, Pose};
+use nalgebra::{DVector, Vector6};
+use num_dual::Dual64;
+
+/// `q̇_d = J_b†(q) Ad(g_d) u_c` (with `u_d = Ad(g_d) u_c`).
+pub fn reference_velocity<A: Manipulator>(
+    arm: &A,
+    q: &DVector<f64>,
+    g_d: &Pose<f64>,
+    u_c: &Vector6<f64>,
+) -> Result<DVector<f64>, Error> {
+    let jb = arm.body_jacobian(q);
+    jacobian_pinv_apply(&jb, &adjoint_apply(g_d, u_c)).ok_or_else(|| Error::SingularJacobian {
+        q: q.iter().copied().collect(),
+    })
+}
+
+/// `q̈_d = d/dt [J_b†(q) Ad(g_d) u_c]` along `q̇` and `u̇_c`, differentiated exactly (one dual
+/// number) rather than by differencing samples, so it stays smooth between updates.
+pub fn reference_acceleration<A: Manipulator>(
+    arm: &A,
+    q: &DVector<f64>,
+    dq: &DVector<f64>,
+    g_d: &Pose<f64>,
+    u_c: &Vector6<f64>,
+    u_c_rate: &Vector6<f64>,
+) -> Result<DVector<f64>, Error> {
+    let s = Dual64::from(0.0).derivative();
+    let qs = q.map(Dual64::from) + dq.map(|v| s * v);
+    let us = u_c.map(Dual64::from) + u_c_rate.map(|v| s * v);
+    let jb = arm.body_jacobian(&qs);
+    let qd = jacobian_pinv_apply(&jb, &adjoint_apply(&g_d.lift(), &us)).ok_or_else(|| {
+        Error::SingularJacobian {
+            q: q.iter().copied().collect(),
+        }
+    })?;
+    Ok(qd.map(|x| x.eps))
+}
+
+/// Eq. (16): `τ = M(q) q̈_d + C(q, q̇) q̇_d + g(q) + J_bᵀ(q) Ad(g_d⁻¹)ᵀ e_c + u_ξ`.
+pub fn torque_law<A: Manipulator>(
+    arm: &A,
+    q: &DVector<f64>,
+    dq: &DVector<f64>,
+    dq_d: &DVector<f64>,
+    ddq_d: &DVector<f64>,
+    g_d: &Pose<f64>,
+    e_c: &Vector6<f64>,
+    u_xi: &DVector<f64>,
+) -> DVector<f64> {
+    let jb = arm.body_jacobian(q);
+    let coupling = jb.transpose() * adjoint_inv_transpose_apply(g_d, e_c);
+    arm.passivity_torque(q, dq, dq_d, ddq_d) + coupling + u_xi
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::arm::{Planar2, Planar2Params};
+    use nalgebra::Vector3;
+
+    #[test]
+    fn reference_acceleration_matches_central_difference() {
+        let arm = Planar2::new(&Planar2Params::default()).expect("valid");
+        let g_d = Pose::from_rotvec(Vector3::new(0.0, 0.0, -0.9), Vector3::zeros());
+        let q = DVector::from_row_slice(&[0.7, 0.4]);
+        let dq = DVector::from_row_slice(&[0.3, -0.8]);
+        let u = Vector6::new(0.1, -0.2, 0.0, 0.0, 0.0, 0.3);
+        let du = Vector6::new(-0.5, 0.2, 0.1, 0.0, 0.0, 0.4);
+        let a = reference_acceleration(&arm, &q, &dq, &g_d, &u, &du).expect("regular");
+        let h = 1e-6;
+        let f = |s: f64| {
+            reference_velocity(&arm, &(&q + &dq * s), &g_d, &(u + du * s)).expect("regular")
+        };
+        let fd = (f(h) - f(-h)) / (2.0 * h);
+        assert!(
+            (&a - &fd).norm() < 1e-7 * (1.0 + fd.norm()),
+            "AD {a} vs FD {fd}"
+        );
+    }
+}
