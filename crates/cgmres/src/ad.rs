@@ -1,0 +1,310 @@
+//! Exact derivatives by chunked forward-mode AD with fixed-size dual numbers.
+//!
+//! The per-stage work of the costate sweep is the gradient of the scalar
+//! `s(x, u) = λ_{i+1}ᵀ Φ(t_i, x, u, Δτ) + l(t_i, x, u) Δτ` with respect to `(x, u)`; it is computed
+//! in chunks of `K` directions with [`DualSVec64<K>`], from dual-number buffers allocated once.
+
+use nalgebra::{Const, U1};
+use num_dual::DualSVec64;
+
+use crate::error::CgmresError;
+use crate::problem::OcpProblem;
+
+/// Dual-number scratch buffers for one chunk width `K`.
+#[derive(Clone, Debug)]
+pub(crate) struct DualBuf<const K: usize> {
+    x: Vec<DualSVec64<K>>,
+    u: Vec<DualSVec64<K>>,
+    out: Vec<DualSVec64<K>>,
+}
+
+impl<const K: usize> DualBuf<K> {
+    fn new(nx: usize, nu: usize) -> Self {
+        let z = DualSVec64::<K>::from_re(0.0);
+        Self {
+            x: vec![z; nx],
+            u: vec![z; nu],
+            out: vec![z; nx],
+        }
+    }
+
+    /// Seeds `x` and `u` with the directions `[c, c + K)` of the stacked vector `(x, u)` (or of
+    /// `u` alone when `u_only`).
+    fn seed(&mut self, x: &[f64], u: &[f64], c: usize, u_only: bool) {
+        let off = if u_only { 0 } else { x.len() };
+        for (i, (d, &v)) in self.x.iter_mut().zip(x).enumerate() {
+            *d = DualSVec64::from_re(v);
+            if !u_only && i >= c && i < c + K {
+                *d = d.derivative(i - c);
+            }
+        }
+        for (j, (d, &v)) in self.u.iter_mut().zip(u).enumerate() {
+            *d = DualSVec64::from_re(v);
+            let k = off + j;
+            if k >= c && k < c + K {
+                *d = d.derivative(k - c);
+            }
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn stage<P: OcpProblem>(
+        &mut self,
+        p: &P,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        dt: f64,
+        lam: &[f64],
+        gx: &mut [f64],
+        gu: &mut [f64],
+    ) {
+        let nx = x.len();
+        let td = DualSVec64::<K>::from_re(t);
+        if dt == 0.0 {
+            // Zero step: Φ = x, so ∂s/∂x = λ and (∂s/∂u)/Δτ → ∂H/∂u with H = l + λᵀf.
+            gx.copy_from_slice(lam);
+            let n = u.len();
+            let mut c = 0;
+            while c < n {
+                self.seed(x, u, c, true);
+                p.dynamics(td, &self.x, &self.u, &mut self.out);
+                let mut s = p.stage_cost(td, &self.x, &self.u);
+                for (o, &l) in self.out.iter().zip(lam) {
+                    s += *o * l;
+                }
+                let e = s.eps.unwrap_generic(Const::<K>, U1);
+                for k in 0..K.min(n - c) {
+                    gu[c + k] = e[k];
+                }
+                c += K;
+            }
+            return;
+        }
+        let n = nx + u.len();
+        let dtd = DualSVec64::<K>::from_re(dt);
+        let mut c = 0;
+        while c < n {
+            self.seed(x, u, c, false);
+            p.step(td, &self.x, &self.u, dtd, &mut self.out);
+            let mut s = p.stage_cost(td, &self.x, &self.u) * dt;
+            for (o, &l) in self.out.iter().zip(lam) {
+                s += *o * l;
+            }
+            let e = s.eps.unwrap_generic(Const::<K>, U1);
+            for k in 0..K.min(n - c) {
+                let d = c + k;
+                if d < nx {
+                    gx[d] = e[k];
+                } else {
+                    gu[d - nx] = e[k] / dt;
+                }
+            }
+            c += K;
+        }
+    }
+
+    fn terminal<P: OcpProblem>(&mut self, p: &P, t: f64, x: &[f64], g: &mut [f64]) {
+        let n = x.len();
+        let td = DualSVec64::<K>::from_re(t);
+        let mut c = 0;
+        while c < n {
+            self.seed(x, &[], c, false);
+            let s = p.terminal_cost(td, &self.x);
+            let e = s.eps.unwrap_generic(Const::<K>, U1);
+            for k in 0..K.min(n - c) {
+                g[c + k] = e[k];
+            }
+            c += K;
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+enum Chunk {
+    K2(DualBuf<2>),
+    K4(DualBuf<4>),
+    K6(DualBuf<6>),
+    K8(DualBuf<8>),
+    K12(DualBuf<12>),
+    K16(DualBuf<16>),
+}
+
+macro_rules! dispatch {
+    ($self:expr, $b:ident => $e:expr) => {
+        match &mut $self.chunk {
+            Chunk::K2($b) => $e,
+            Chunk::K4($b) => $e,
+            Chunk::K6($b) => $e,
+            Chunk::K8($b) => $e,
+            Chunk::K12($b) => $e,
+            Chunk::K16($b) => $e,
+        }
+    };
+}
+
+/// AD workspace: the chunk width is the smallest of {2, 4, 6, 8, 12, 16} covering `n_x + n_u`,
+/// or 16 with several passes for larger problems.
+#[derive(Clone, Debug)]
+pub(crate) struct AdScratch {
+    chunk: Chunk,
+}
+
+impl AdScratch {
+    pub(crate) fn new(nx: usize, nu: usize) -> Self {
+        let n = nx + nu;
+        let chunk = match n {
+            0..=2 => Chunk::K2(DualBuf::new(nx, nu)),
+            3..=4 => Chunk::K4(DualBuf::new(nx, nu)),
+            5..=6 => Chunk::K6(DualBuf::new(nx, nu)),
+            7..=8 => Chunk::K8(DualBuf::new(nx, nu)),
+            9..=12 => Chunk::K12(DualBuf::new(nx, nu)),
+            _ => Chunk::K16(DualBuf::new(nx, nu)),
+        };
+        Self { chunk }
+    }
+
+    /// AD path: `gx = ∂s/∂x`, `gu = (∂s/∂u)/Δτ` (limit `∂H/∂u` at `Δτ = 0`).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn stage_gradient<P: OcpProblem>(
+        &mut self,
+        p: &P,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        dt: f64,
+        lam: &[f64],
+        gx: &mut [f64],
+        gu: &mut [f64],
+    ) {
+        dispatch!(self, b => b.stage(p, t, x, u, dt, lam, gx, gu))
+    }
+
+    /// AD path: `g = ∂φ/∂x(t, x)ᵀ`.
+    pub(crate) fn terminal_gradient<P: OcpProblem>(
+        &mut self,
+        p: &P,
+        t: f64,
+        x: &[f64],
+        g: &mut [f64],
+    ) {
+        dispatch!(self, b => b.terminal(p, t, x, g))
+    }
+}
+
+/// Stage gradient: the user's hand-written path if it answers, else AD.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub(crate) fn stage_gradient<P: OcpProblem>(
+    p: &P,
+    ad: &mut AdScratch,
+    t: f64,
+    x: &[f64],
+    u: &[f64],
+    dt: f64,
+    lam: &[f64],
+    gx: &mut [f64],
+    gu: &mut [f64],
+) {
+    if !p.stage_gradient(t, x, u, dt, lam, gx, gu) {
+        ad.stage_gradient(p, t, x, u, dt, lam, gx, gu);
+    }
+}
+
+/// Terminal gradient: the user's hand-written path if it answers, else AD.
+#[inline]
+pub(crate) fn terminal_gradient<P: OcpProblem>(
+    p: &P,
+    ad: &mut AdScratch,
+    t: f64,
+    x: &[f64],
+    g: &mut [f64],
+) {
+    if !p.terminal_gradient(t, x, g) {
+        ad.terminal_gradient(p, t, x, g);
+    }
+}
+
+/// One point at which [`check_derivatives`] compares the hand-written path with AD.
+#[derive(Clone, Copy, Debug)]
+pub struct DerivativePoint<'a> {
+    /// Time `t`.
+    pub t: f64,
+    /// State `x` (length `n_x`).
+    pub x: &'a [f64],
+    /// Input `u` (length `n_u`).
+    pub u: &'a [f64],
+    /// Step `Δτ ≥ 0`.
+    pub dt: f64,
+    /// Next costate `λ_{i+1}` (length `n_x`).
+    pub lambda_next: &'a [f64],
+}
+
+/// Result of [`check_derivatives`]: the largest relative error found, `None` where the problem
+/// has no hand-written path (its hook returned `false` at every point).
+///
+/// Error of a gradient `g` against AD `a`: `max_k |g_k − a_k| / max(1, max_k |a_k|)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DerivativeCheck {
+    /// Over `[∂s/∂x, (∂s/∂u)/Δτ]` from [`OcpProblem::stage_gradient`].
+    pub stage_max_error: Option<f64>,
+    /// Over `∂φ/∂x` from [`OcpProblem::terminal_gradient`].
+    pub terminal_max_error: Option<f64>,
+}
+
+fn rel_err(h: &[f64], a: &[f64]) -> f64 {
+    let scale = a.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+    h.iter()
+        .zip(a)
+        .map(|(h, a)| (h - a).abs())
+        .fold(0.0, |m: f64, e| if e.is_nan() { f64::NAN } else { m.max(e) })
+        / scale
+}
+
+/// Compares a problem's hand-written derivatives with the AD path at the given points, so that an
+/// override of [`OcpProblem::stage_gradient`] / [`OcpProblem::terminal_gradient`] can be tested
+/// (e.g. `assert!(err < 1e-9)`). Allocates; not for the real-time loop.
+pub fn check_derivatives<P: OcpProblem>(
+    problem: &P,
+    points: &[DerivativePoint<'_>],
+) -> Result<DerivativeCheck, CgmresError> {
+    let nx = problem.state_dim();
+    let nu = problem.input_dim();
+    let mut ad = AdScratch::new(nx, nu);
+    let (mut hx, mut hu, mut ax, mut au) = (vec![0.0; nx], vec![0.0; nu], vec![0.0; nx], vec![0.0; nu]);
+    let mut out = DerivativeCheck {
+        stage_max_error: None,
+        terminal_max_error: None,
+    };
+    for p in points {
+        for (what, len, expected) in [
+            ("x", p.x.len(), nx),
+            ("u", p.u.len(), nu),
+            ("lambda_next", p.lambda_next.len(), nx),
+        ] {
+            if len != expected {
+                return Err(CgmresError::DimensionMismatch { what, expected, got: len });
+            }
+        }
+        if !(p.dt >= 0.0 && p.dt.is_finite()) {
+            return Err(CgmresError::InvalidSetting {
+                name: "dt",
+                value: p.dt,
+                reason: "must be finite and non-negative",
+            });
+        }
+        if problem.stage_gradient(p.t, p.x, p.u, p.dt, p.lambda_next, &mut hx, &mut hu) {
+            ad.stage_gradient(problem, p.t, p.x, p.u, p.dt, p.lambda_next, &mut ax, &mut au);
+            let e = rel_err(&hx, &ax).max(rel_err(&hu, &au));
+            let prev = out.stage_max_error.unwrap_or(0.0);
+            out.stage_max_error = Some(if e.is_nan() { f64::NAN } else { prev.max(e) });
+        }
+        if problem.terminal_gradient(p.t, p.x, &mut hx) {
+            ad.terminal_gradient(problem, p.t, p.x, &mut ax);
+            let e = rel_err(&hx, &ax);
+            let prev = out.terminal_max_error.unwrap_or(0.0);
+            out.terminal_max_error = Some(if e.is_nan() { f64::NAN } else { prev.max(e) });
+        }
+    }
+    Ok(out)
+}

@@ -1,0 +1,193 @@
+//! Restart-free GMRES (Arnoldi with modified Gram–Schmidt, Givens rotations), matrix-free, on a
+//! preallocated Krylov basis of `k_max + 1` vectors.
+
+use std::time::Instant;
+
+/// What one GMRES solve did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct GmresOutcome {
+    /// Arnoldi iterations performed.
+    pub iterations: usize,
+    /// Relative residual `‖b − A x‖ / ‖b‖` (0 if `b = 0`).
+    pub residual: f64,
+    /// Stopped early because the deadline passed.
+    pub budget_hit: bool,
+}
+
+#[derive(Clone, Debug)]
+pub(crate) struct Gmres {
+    n: usize,
+    kmax: usize,
+    basis: Vec<f64>,
+    hess: Vec<f64>,
+    cs: Vec<f64>,
+    sn: Vec<f64>,
+    g: Vec<f64>,
+    y: Vec<f64>,
+    w: Vec<f64>,
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(a, b)| a * b).sum()
+}
+
+pub(crate) fn norm(a: &[f64]) -> f64 {
+    dot(a, a).sqrt()
+}
+
+impl Gmres {
+    pub(crate) fn new(n: usize, kmax: usize) -> Self {
+        Self {
+            n,
+            kmax,
+            basis: vec![0.0; (kmax + 1) * n],
+            hess: vec![0.0; (kmax + 1) * kmax],
+            cs: vec![0.0; kmax],
+            sn: vec![0.0; kmax],
+            g: vec![0.0; kmax + 1],
+            y: vec![0.0; kmax],
+            w: vec![0.0; n],
+        }
+    }
+
+    /// Solves `A x = b` approximately with at most `k_max` Arnoldi steps from the initial guess
+    /// in `x` (overwritten with the result). `apply(v, out)` writes `out = A v`. Stops early on
+    /// breakdown, when the relative residual drops below `tol`, or when `deadline` passes.
+    pub(crate) fn solve(
+        &mut self,
+        mut apply: impl FnMut(&[f64], &mut [f64]),
+        b: &[f64],
+        x: &mut [f64],
+        tol: f64,
+        deadline: Option<Instant>,
+    ) -> GmresOutcome {
+        let n = self.n;
+        let kmax = self.kmax;
+        debug_assert_eq!(b.len(), n);
+        debug_assert_eq!(x.len(), n);
+        let bnorm = norm(b);
+        // r0 = b − A x0
+        if x.iter().any(|&v| v != 0.0) {
+            apply(x, &mut self.w);
+            for (r, (&bi, &ai)) in self.basis[..n].iter_mut().zip(b.iter().zip(&self.w)) {
+                *r = bi - ai;
+            }
+        } else {
+            self.basis[..n].copy_from_slice(b);
+        }
+        let beta = norm(&self.basis[..n]);
+        let scale = if bnorm > 0.0 { bnorm } else { 1.0 };
+        if beta == 0.0 || !beta.is_finite() {
+            return GmresOutcome {
+                iterations: 0,
+                residual: beta / scale,
+                budget_hit: false,
+            };
+        }
+        for v in &mut self.basis[..n] {
+            *v /= beta;
+        }
+        self.g.iter_mut().for_each(|v| *v = 0.0);
+        self.g[0] = beta;
+        let mut k = 0;
+        let mut budget_hit = false;
+        let mut res = beta;
+        while k < kmax {
+            let (done, rest) = self.basis.split_at_mut((k + 1) * n);
+            apply(&done[k * n..], &mut self.w);
+            // Modified Gram–Schmidt.
+            for j in 0..=k {
+                let vj = &done[j * n..(j + 1) * n];
+                let hjk = dot(&self.w, vj);
+                self.hess[j * kmax + k] = hjk;
+                for (wi, &vi) in self.w.iter_mut().zip(vj) {
+                    *wi -= hjk * vi;
+                }
+            }
+            let hnext = norm(&self.w);
+            self.hess[(k + 1) * kmax + k] = hnext;
+            if hnext > 0.0 {
+                for (v, &wi) in rest[..n].iter_mut().zip(&self.w) {
+                    *v = wi / hnext;
+                }
+            }
+            // Apply previous rotations to the new column, then a new one.
+            for j in 0..k {
+                let a = self.hess[j * kmax + k];
+                let c = self.hess[(j + 1) * kmax + k];
+                self.hess[j * kmax + k] = self.cs[j] * a + self.sn[j] * c;
+                self.hess[(j + 1) * kmax + k] = -self.sn[j] * a + self.cs[j] * c;
+            }
+            let a = self.hess[k * kmax + k];
+            let c = self.hess[(k + 1) * kmax + k];
+            let r = a.hypot(c);
+            let (cs, sn) = if r == 0.0 { (1.0, 0.0) } else { (a / r, c / r) };
+            self.cs[k] = cs;
+            self.sn[k] = sn;
+            self.hess[k * kmax + k] = r;
+            self.hess[(k + 1) * kmax + k] = 0.0;
+            self.g[k + 1] = -sn * self.g[k];
+            self.g[k] *= cs;
+            res = self.g[k + 1].abs();
+            k += 1;
+            if !(hnext > 1e-14 * beta) || res <= tol * scale || !res.is_finite() {
+                break;
+            }
+            if let Some(d) = deadline {
+                if Instant::now() >= d {
+                    budget_hit = k < kmax;
+                    break;
+                }
+            }
+        }
+        // Back substitution R y = g, then x += V y.
+        for i in (0..k).rev() {
+            let mut s = self.g[i];
+            for j in i + 1..k {
+                s -= self.hess[i * kmax + j] * self.y[j];
+            }
+            let d = self.hess[i * kmax + i];
+            self.y[i] = if d != 0.0 { s / d } else { 0.0 };
+        }
+        for j in 0..k {
+            let yj = self.y[j];
+            for (xi, &vi) in x.iter_mut().zip(&self.basis[j * n..(j + 1) * n]) {
+                *xi += yj * vi;
+            }
+        }
+        GmresOutcome {
+            iterations: k,
+            residual: res / scale,
+            budget_hit,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gmres_solves_small_nonsymmetric_system_exactly_in_n_steps() {
+        let a = [[4.0, 1.0, 0.5], [-1.0, 3.0, 2.0], [0.0, 1.0, 5.0]];
+        let xs = [1.0, -2.0, 0.5];
+        let b: Vec<f64> = (0..3).map(|i| (0..3).map(|j| a[i][j] * xs[j]).sum()).collect();
+        let mut g = Gmres::new(3, 3);
+        let mut x = vec![0.1, 0.0, 0.0];
+        let out = g.solve(
+            |v, o| {
+                for i in 0..3 {
+                    o[i] = (0..3).map(|j| a[i][j] * v[j]).sum();
+                }
+            },
+            &b,
+            &mut x,
+            0.0,
+            None,
+        );
+        for i in 0..3 {
+            assert!((x[i] - xs[i]).abs() < 1e-12, "x[{i}]: expected {}, got {}", xs[i], x[i]);
+        }
+        assert!(out.residual < 1e-12, "residual {}", out.residual);
+    }
+}
