@@ -227,6 +227,15 @@ impl<P: OcpProblem> Cgmres<P> {
         let nz = self.core.nz;
         let h = self.core.settings.fd_step;
         let mut z = self.default_block(u_guess);
+        {
+            let mut dx = vec![0.0; self.core.nx];
+            self.core.p.dynamics(t0, x0, &z[..self.core.nu], &mut dx);
+            if !all_finite(&dx) {
+                return Err(CgmresError::NonFiniteModel {
+                    what: "state rate ẋ = f(t0, x0, u_guess)",
+                });
+            }
+        }
         let (mut f, mut fz, mut zt, mut jv) = (vec![0.0; nz], vec![0.0; nz], vec![0.0; nz], vec![0.0; nz]);
         let mut gm = Gmres::new(nz, nz);
         let tol = 1e-10;
