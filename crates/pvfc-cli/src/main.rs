@@ -1,1 +1,200 @@
-fn main() {}
+//! `pvfc`: the command-line program.
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use pvfc::scenario::{Scenario, EMBEDDED};
+use pvfc::sim::{simulate, Controller, PassivityController, RunResult};
+use std::path::{Path, PathBuf};
+
+#[derive(Parser)]
+#[command(
+    name = "pvfc",
+    version,
+    about = "Stabilizing predictive visual feedback control for fixed-camera robot systems"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a scenario in closed loop and write trajectory.csv, summary.json and plots.
+    Simulate(SimulateArgs),
+    /// List the embedded scenarios.
+    Scenarios,
+    /// Scenario utilities.
+    Scenario {
+        #[command(subcommand)]
+        command: ScenarioCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum ScenarioCommand {
+    /// Print a scenario as TOML (copy it, edit it, pass the file to --scenario).
+    Show {
+        /// Embedded name or file path.
+        name: String,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ControllerKind {
+    /// The passivity-based visual feedback law (20).
+    Passivity,
+}
+
+#[derive(clap::Args)]
+struct SimulateArgs {
+    /// Embedded scenario name or path to a TOML file.
+    #[arg(long, default_value = "paper-sim")]
+    scenario: String,
+    /// Controller.
+    #[arg(long, value_enum, default_value = "passivity")]
+    controller: ControllerKind,
+    /// Override the scenario's duration (s).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Output directory.
+    #[arg(long, default_value = "out/simulate")]
+    out: PathBuf,
+    /// Skip the plots (CSV and summary only).
+    #[arg(long)]
+    no_plots: bool,
+}
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Simulate(args) => simulate_command(&args),
+        Command::Scenarios => {
+            for (name, text) in EMBEDDED {
+                let s = Scenario::from_toml(text, name)?;
+                println!("{name:<20} {}", s.description);
+            }
+            Ok(())
+        }
+        Command::Scenario {
+            command: ScenarioCommand::Show { name },
+        } => {
+            match Scenario::embedded_text(&name) {
+                Some(text) => print!("{text}"),
+                None => print!("{}", Scenario::load(&name)?.to_toml()),
+            }
+            Ok(())
+        }
+    }
+}
+
+fn load_scenario(name: &str, duration: Option<f64>) -> Result<Scenario> {
+    let mut s = Scenario::load(name).with_context(|| format!("loading scenario `{name}`"))?;
+    if let Some(d) = duration {
+        if !(d.is_finite() && d > 0.0) {
+            bail!("--duration must be positive, got {d}");
+        }
+        s.duration = d;
+    }
+    s.validate().context("checking the scenario")?;
+    Ok(s)
+}
+
+fn progress_bar(label: &str) -> ProgressBar {
+    let pb = ProgressBar::new(1000);
+    pb.set_style(
+        ProgressStyle::with_template("{prefix} [{bar:40}] {percent:>3}% {elapsed_precise}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    pb.set_prefix(label.to_string());
+    pb
+}
+
+/// Runs with a progress bar that appears only if the run takes longer than a second.
+fn run_with_progress(scenario: &Scenario, controller: &mut dyn Controller) -> Result<RunResult> {
+    let started = std::time::Instant::now();
+    let pb = progress_bar(&format!("{} / {}", scenario.name, controller.name()));
+    pb.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    let mut shown = false;
+    let result = simulate(scenario, controller, |f| {
+        if !shown && started.elapsed().as_secs_f64() > 1.0 {
+            pb.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+            shown = true;
+        }
+        pb.set_position((f * 1000.0) as u64);
+    });
+    pb.finish_and_clear();
+    Ok(result?)
+}
+
+fn simulate_command(args: &SimulateArgs) -> Result<()> {
+    let scenario = load_scenario(&args.scenario, args.duration)?;
+    let world = scenario.world()?;
+    if !world.clf_violations.is_empty() {
+        eprintln!("warning: Lemma 2's condition ρ² ≥ 4 Q_ii R_ii fails (stability of the receding-horizon law is not guaranteed):");
+        for v in &world.clf_violations {
+            eprintln!(
+                "  {}: 4·{}·{} = {} > ρ² = {}",
+                v.name,
+                v.q,
+                v.r,
+                v.product,
+                scenario.weights.rho.powi(2)
+            );
+        }
+    }
+    let mut controller: Box<dyn Controller> = match args.controller {
+        ControllerKind::Passivity => Box::new(PassivityController::new(scenario.passivity.clone())),
+    };
+    let result = run_with_progress(&scenario, controller.as_mut())?;
+    write_outputs(
+        &args.out,
+        &scenario,
+        controller.as_ref(),
+        &result,
+        !args.no_plots,
+    )?;
+    let summary =
+        pvfc::output::summary(&scenario, controller.name(), &result, controller.summary());
+    println!(
+        "{} / {}: {} s simulated in {:.3} s; J_I = {:.6}, final ‖e_r‖ = {:.3e}, final ‖x‖ = {:.3e}; wrote {}",
+        scenario.name,
+        controller.name(),
+        scenario.duration,
+        result.wall_time_s,
+        summary["integral_cost"].as_f64().unwrap_or(f64::NAN),
+        summary["final_error_norm"].as_f64().unwrap_or(f64::NAN),
+        summary["final_state_norm"].as_f64().unwrap_or(f64::NAN),
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn write_outputs(
+    out: &Path,
+    scenario: &Scenario,
+    controller: &dyn Controller,
+    result: &RunResult,
+    plots: bool,
+) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    pvfc::output::write_trajectory_csv(&out.join("trajectory.csv"), &result.records)?;
+    let summary = pvfc::output::summary(scenario, controller.name(), result, controller.summary());
+    pvfc::output::write_summary(&out.join("summary.json"), &summary)?;
+    if plots {
+        pvfc::output::plot_run(
+            out,
+            &format!("{} / {}", scenario.name, controller.name()),
+            &result.records,
+        )?;
+    }
+    Ok(())
+}

@@ -56,7 +56,8 @@ impl Camera {
             .map(|(index, p_o)| {
                 let p_c = g_co.transform_point(&p_o.map(c));
                 let z = re(p_c[2]);
-                if !(z * self.view_sign >= MIN_DEPTH) {
+                let in_front = z * self.view_sign >= MIN_DEPTH;
+                if !in_front {
                     return Err(Error::PointAtCameraPlane { index, depth: z });
                 }
                 Ok(p_c)
@@ -148,7 +149,8 @@ pub fn least_squares_pose_error(j: &DMatrix<f64>, r: &DVector<f64>) -> Result<DV
     let (max, min) = sv
         .iter()
         .fold((0.0f64, f64::INFINITY), |(a, b), &s| (a.max(s), b.min(s)));
-    if !(min > 1e-9 * max) || !min.is_finite() {
+    let full_rank = min.is_finite() && min > 1e-9 * max;
+    if !full_rank {
         return Err(Error::ImageJacobianRankDeficient { sigma_min: min });
     }
     let jt = scaled.transpose();

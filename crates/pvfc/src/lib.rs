@@ -1,5 +1,18 @@
 //! pvfc: stabilizing predictive visual feedback control for fixed-camera systems
-//! (Murao, Kawai, Fujita 2011). See `SPEC.md` for the equations; modules mirror its sections.
+//! (Murao, Kawai, Fujita 2011). See `SPEC.md` for the equations; modules mirror its sections:
+//!
+//! | module | SPEC | content |
+//! |---|---|---|
+//! | [`se3`] | §1 | hat/vee, SO(3)/SE(3) exp and log, Ad, `e(g)`, `φ`, `E` |
+//! | [`arm`] | §6, §9.1 | manipulator trait, planar 2-link arm, RK4 |
+//! | [`camera`] | §3, eq. (9) | pinhole projection, target, image Jacobian |
+//! | [`observer`] | §4–5 | visual motion observer, eq. (13), control error (12) |
+//! | [`error_system`] | §6–8 | error state, energy (19), stage cost (23), CLF condition (27) |
+//! | [`passivity`] | §7 | passivity-based law (20) |
+//! | [`torque`] | §6 | torque law (16), joint velocity reference |
+//! | [`scenario`] | §9 | TOML scenarios |
+//! | [`sim`] | §9 | multi-rate closed-loop simulator |
+//! | [`output`], [`plot`] | — | CSV, JSON summary, figures |
 #![warn(missing_docs)]
 
 pub mod arm;
@@ -7,9 +20,13 @@ pub mod camera;
 pub mod error;
 pub mod error_system;
 pub mod observer;
+pub mod output;
 pub mod passivity;
+pub mod plot;
 pub mod scalar;
+pub mod scenario;
 pub mod se3;
+pub mod sim;
 pub mod torque;
 
 pub use error::Error;

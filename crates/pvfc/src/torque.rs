@@ -42,20 +42,28 @@ pub fn reference_acceleration<A: Manipulator>(
     Ok(qd.map(|x| x.eps))
 }
 
+/// The joint reference of the torque law: `q̇_d` and `q̈_d`.
+#[derive(Clone, Debug)]
+pub struct JointReference {
+    /// `q̇_d = J_b† u_d`.
+    pub velocity: DVector<f64>,
+    /// `q̈_d = d/dt q̇_d`.
+    pub acceleration: DVector<f64>,
+}
+
 /// Eq. (16): `τ = M(q) q̈_d + C(q, q̇) q̇_d + g(q) + J_bᵀ(q) Ad(g_d⁻¹)ᵀ e_c + u_ξ`.
 pub fn torque_law<A: Manipulator>(
     arm: &A,
     q: &DVector<f64>,
     dq: &DVector<f64>,
-    dq_d: &DVector<f64>,
-    ddq_d: &DVector<f64>,
+    reference: &JointReference,
     g_d: &Pose<f64>,
     e_c: &Vector6<f64>,
     u_xi: &DVector<f64>,
 ) -> DVector<f64> {
     let jb = arm.body_jacobian(q);
     let coupling = jb.transpose() * adjoint_inv_transpose_apply(g_d, e_c);
-    arm.passivity_torque(q, dq, dq_d, ddq_d) + coupling + u_xi
+    arm.passivity_torque(q, dq, &reference.velocity, &reference.acceleration) + coupling + u_xi
 }
 
 #[cfg(test)]

@@ -1,0 +1,614 @@
+//! Scenarios as TOML files (SPEC §9): embedded ones by name, or any file by path.
+//!
+//! Parsing is strict: unknown keys, missing fields and wrong types are errors from the parser
+//! (which names the key, line and column); impossible values are errors from
+//! [`Scenario::validate`], which names the field as written in the file.
+
+use crate::arm::{Manipulator, Planar2, Planar2Params};
+use crate::camera::{Camera, Target};
+use crate::error::Error;
+use crate::error_system::{clf_violations, ClfViolation, CostWeights};
+use crate::passivity::PassivityGains;
+use crate::se3::Pose;
+use nalgebra::{DVector, Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+
+/// Embedded scenarios: (name, TOML text).
+pub const EMBEDDED: &[(&str, &str)] = &[("paper-sim", include_str!("../scenarios/paper-sim.toml"))];
+
+/// A complete simulation scenario.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Short name.
+    pub name: String,
+    /// One line saying what it is.
+    #[serde(default)]
+    pub description: String,
+    /// Simulated time (s).
+    pub duration: f64,
+    /// Seed of every random draw (pixel noise, …): runs are deterministic given it.
+    #[serde(default)]
+    pub seed: u64,
+    /// The manipulator.
+    pub arm: ArmSpec,
+    /// Initial joint state.
+    pub initial: InitialState,
+    /// The fixed camera `g_wc` and its intrinsics.
+    pub camera: CameraSpec,
+    /// The target `g_wo(0)` and its feature points.
+    pub target: TargetSpec,
+    /// The initial estimation error `g_ee(0)`; `ḡ_co(0) = g_co(0) g_ee(0)⁻¹`.
+    pub initial_estimate: InitialEstimate,
+    /// The desired hand-to-object pose `g_d`.
+    pub reference: PoseSpec,
+    /// Periods of the plant integration, servo loop, camera and controller.
+    pub timing: Timing,
+    /// Gains of the passivity-based law (20).
+    pub passivity: PassivityGains,
+    /// Weights of the stage and terminal costs (23), (24); also used by J_I (33).
+    pub weights: CostWeights,
+    /// Receding-horizon settings.
+    #[serde(default)]
+    pub rhc: RhcSpec,
+    /// Measurement noise.
+    #[serde(default)]
+    pub noise: NoiseSpec,
+}
+
+/// The arm model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "model", rename_all = "lowercase")]
+pub enum ArmSpec {
+    /// The planar 2-link arm of SPEC §9.1.
+    Planar2(Planar2Params),
+}
+
+/// Initial joint angles and velocities.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialState {
+    /// `q(0)` (rad).
+    pub q: Vec<f64>,
+    /// `q̇(0)` (rad/s).
+    pub dq: Vec<f64>,
+}
+
+/// A pose given as position and rotation vector.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseSpec {
+    /// Position (m).
+    pub position: [f64; 3],
+    /// Rotation vector `ξθ` (rad).
+    pub rotation_vector: [f64; 3],
+}
+
+impl PoseSpec {
+    /// The pose.
+    pub fn pose(&self) -> Pose<f64> {
+        Pose::from_rotvec(
+            Vector3::from(self.position),
+            Vector3::from(self.rotation_vector),
+        )
+    }
+}
+
+/// Which camera axis is the optical axis.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum ViewAxis {
+    /// The camera looks along its own −z axis (the paper's geometry).
+    #[serde(rename = "-z")]
+    MinusZ,
+    /// The camera looks along +z.
+    #[serde(rename = "+z")]
+    PlusZ,
+}
+
+/// The fixed camera.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraSpec {
+    /// `p_wc` (m).
+    pub position: [f64; 3],
+    /// `ξθ_wc` (rad).
+    pub rotation_vector: [f64; 3],
+    /// λ (pixels).
+    pub focal_length_px: f64,
+    /// Width and height (pixels).
+    pub image_size: [u32; 2],
+    /// Optical axis.
+    pub looks_along: ViewAxis,
+}
+
+/// The target.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TargetSpec {
+    /// `p_wo(0)` (m).
+    pub position: [f64; 3],
+    /// `ξθ_wo(0)` (rad).
+    pub rotation_vector: [f64; 3],
+    /// Side of the square of four feature points (m).
+    pub side: f64,
+}
+
+/// The initial estimation error `g_ee(0)`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialEstimate {
+    /// `p_ee(0)` (m).
+    pub position_error: [f64; 3],
+    /// `ξθ_ee(0)` (rad).
+    pub rotation_error: [f64; 3],
+}
+
+/// Periods (s). The servo and control periods must be whole multiples of the plant step;
+/// camera frames are taken at the first plant step at or after each frame time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Timing {
+    /// RK4 integration step of the arm.
+    pub plant_step: f64,
+    /// Torque (servo) loop period.
+    pub servo_period: f64,
+    /// Camera frame period.
+    pub camera_period: f64,
+    /// Visual loop / controller update period.
+    pub control_period: f64,
+}
+
+/// Receding-horizon settings (SPEC §8.4).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RhcSpec {
+    /// Horizon T (s).
+    pub horizon: f64,
+    /// Discretization steps N.
+    pub steps: usize,
+    /// GMRES iterations per update.
+    pub kmax: usize,
+    /// Continuation gain ζ (default 1/Δt).
+    #[serde(default)]
+    pub zeta: Option<f64>,
+}
+
+impl Default for RhcSpec {
+    fn default() -> Self {
+        Self {
+            horizon: 0.02,
+            steps: 20,
+            kmax: 10,
+            zeta: None,
+        }
+    }
+}
+
+/// Measurement noise.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseSpec {
+    /// Standard deviation of Gaussian pixel noise on each image coordinate (px).
+    #[serde(default)]
+    pub pixel_sigma: f64,
+}
+
+/// The arm, built from its spec.
+#[derive(Clone, Debug)]
+pub enum Arm {
+    /// Planar 2-link arm.
+    Planar2(Planar2),
+}
+
+impl Manipulator for Arm {
+    fn dof(&self) -> usize {
+        match self {
+            Arm::Planar2(a) => a.dof(),
+        }
+    }
+    fn mass_matrix<S: crate::scalar::Real>(&self, q: &DVector<S>) -> nalgebra::DMatrix<S> {
+        match self {
+            Arm::Planar2(a) => a.mass_matrix(q),
+        }
+    }
+    fn coriolis_matrix<S: crate::scalar::Real>(
+        &self,
+        q: &DVector<S>,
+        dq: &DVector<S>,
+    ) -> nalgebra::DMatrix<S> {
+        match self {
+            Arm::Planar2(a) => a.coriolis_matrix(q, dq),
+        }
+    }
+    fn gravity_torque<S: crate::scalar::Real>(&self, q: &DVector<S>) -> DVector<S> {
+        match self {
+            Arm::Planar2(a) => a.gravity_torque(q),
+        }
+    }
+    fn forward_kinematics<S: crate::scalar::Real>(&self, q: &DVector<S>) -> Pose<S> {
+        match self {
+            Arm::Planar2(a) => a.forward_kinematics(q),
+        }
+    }
+    fn body_jacobian<S: crate::scalar::Real>(&self, q: &DVector<S>) -> nalgebra::Matrix6xX<S> {
+        match self {
+            Arm::Planar2(a) => a.body_jacobian(q),
+        }
+    }
+}
+
+/// Everything a run needs, built and checked from a [`Scenario`]: immutable model data.
+#[derive(Clone, Debug)]
+pub struct World {
+    /// The arm.
+    pub arm: Arm,
+    /// The camera intrinsics.
+    pub camera: Camera,
+    /// The target's feature points.
+    pub target: Target,
+    /// `g_wc`, fixed and known.
+    pub g_wc: Pose<f64>,
+    /// `g_wo(0)`.
+    pub g_wo0: Pose<f64>,
+    /// `g_d`.
+    pub g_d: Pose<f64>,
+    /// `ḡ_co(0)`.
+    pub g_co_bar0: Pose<f64>,
+    /// `q(0)`.
+    pub q0: DVector<f64>,
+    /// `q̇(0)`.
+    pub dq0: DVector<f64>,
+    /// Entries violating Lemma 2's condition (27); empty when it holds.
+    pub clf_violations: Vec<ClfViolation>,
+}
+
+impl Scenario {
+    /// Loads an embedded scenario by name, or else a file by path.
+    pub fn load(name_or_path: &str) -> Result<Self, Error> {
+        if let Some((_, text)) = EMBEDDED.iter().find(|(n, _)| *n == name_or_path) {
+            return Self::from_toml(text, name_or_path);
+        }
+        let path = std::path::Path::new(name_or_path);
+        if path.is_file() {
+            let text = std::fs::read_to_string(path).map_err(|e| Error::ScenarioParse {
+                source_name: name_or_path.to_string(),
+                message: e.to_string(),
+            })?;
+            return Self::from_toml(&text, name_or_path);
+        }
+        Err(Error::UnknownScenario(name_or_path.to_string()))
+    }
+
+    /// The TOML text of an embedded scenario.
+    pub fn embedded_text(name: &str) -> Option<&'static str> {
+        EMBEDDED.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
+    }
+
+    /// Parses and validates a scenario.
+    pub fn from_toml(text: &str, source_name: &str) -> Result<Self, Error> {
+        let s: Scenario = toml::from_str(text).map_err(|e| Error::ScenarioParse {
+            source_name: source_name.to_string(),
+            message: e.to_string(),
+        })?;
+        s.validate()?;
+        Ok(s)
+    }
+
+    /// Serializes back to TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).unwrap_or_else(|e| format!("# cannot serialize: {e}"))
+    }
+
+    /// Checks every value that parsing cannot; errors name the field.
+    pub fn validate(&self) -> Result<(), Error> {
+        self.world().map(|_| ())
+    }
+
+    /// Builds the immutable model data, validating everything on the way.
+    pub fn world(&self) -> Result<World, Error> {
+        positive("duration", self.duration)?;
+        let arm = match &self.arm {
+            ArmSpec::Planar2(p) => Arm::Planar2(Planar2::new(p)?),
+        };
+        let n = arm.dof();
+        for (field, v) in [
+            ("initial.q", &self.initial.q),
+            ("initial.dq", &self.initial.dq),
+        ] {
+            if v.len() != n {
+                return Err(Error::invalid(
+                    field,
+                    format!("needs {n} entries (one per joint), got {}", v.len()),
+                ));
+            }
+            finite_all(field, v)?;
+        }
+        let t = &self.timing;
+        positive("timing.plant_step", t.plant_step)?;
+        positive("timing.servo_period", t.servo_period)?;
+        positive("timing.camera_period", t.camera_period)?;
+        positive("timing.control_period", t.control_period)?;
+        multiple_of("timing.servo_period", t.servo_period, t.plant_step)?;
+        multiple_of("timing.control_period", t.control_period, t.plant_step)?;
+        if t.servo_period > self.duration {
+            return Err(Error::invalid(
+                "timing.servo_period",
+                "is longer than the duration",
+            ));
+        }
+        self.passivity.validate(n, "passivity")?;
+        self.weights.validate(n, "weights")?;
+        let r = &self.rhc;
+        positive("rhc.horizon", r.horizon)?;
+        if r.steps == 0 {
+            return Err(Error::invalid("rhc.steps", "must be at least 1"));
+        }
+        if r.kmax == 0 {
+            return Err(Error::invalid("rhc.kmax", "must be at least 1"));
+        }
+        if let Some(z) = r.zeta {
+            positive("rhc.zeta", z)?;
+        }
+        if !(self.noise.pixel_sigma.is_finite() && self.noise.pixel_sigma >= 0.0) {
+            return Err(Error::invalid("noise.pixel_sigma", "must be non-negative"));
+        }
+        let c = &self.camera;
+        positive("camera.focal_length_px", c.focal_length_px)?;
+        if c.image_size[0] == 0 || c.image_size[1] == 0 {
+            return Err(Error::invalid("camera.image_size", "must be positive"));
+        }
+        for (field, v) in [
+            ("camera.position", &c.position[..]),
+            ("camera.rotation_vector", &c.rotation_vector[..]),
+            ("target.position", &self.target.position[..]),
+            ("target.rotation_vector", &self.target.rotation_vector[..]),
+            ("reference.position", &self.reference.position[..]),
+            (
+                "reference.rotation_vector",
+                &self.reference.rotation_vector[..],
+            ),
+            (
+                "initial_estimate.position_error",
+                &self.initial_estimate.position_error[..],
+            ),
+            (
+                "initial_estimate.rotation_error",
+                &self.initial_estimate.rotation_error[..],
+            ),
+        ] {
+            finite_all(field, v)?;
+        }
+        positive("target.side", self.target.side)?;
+        let camera = Camera {
+            focal_px: c.focal_length_px,
+            image_size: c.image_size,
+            view_sign: match c.looks_along {
+                ViewAxis::MinusZ => -1.0,
+                ViewAxis::PlusZ => 1.0,
+            },
+        };
+        let target = Target::square(self.target.side);
+        let g_wc = Pose::from_rotvec(Vector3::from(c.position), Vector3::from(c.rotation_vector));
+        let g_wo0 = Pose::from_rotvec(
+            Vector3::from(self.target.position),
+            Vector3::from(self.target.rotation_vector),
+        );
+        let g_co0 = g_wc.inverse() * g_wo0;
+        let f0 = camera.project(&g_co0, &target).map_err(|e| {
+            Error::invalid(
+                "target.position",
+                format!("the target is not in front of the camera at t = 0: {e}"),
+            )
+        })?;
+        for i in 0..target.points.len() {
+            if !camera.in_image([f0[2 * i], f0[2 * i + 1]]) {
+                return Err(Error::invalid(
+                    "target.position",
+                    format!(
+                        "feature point {i} is outside the image at t = 0 (pixel {:?})",
+                        camera.to_pixel([f0[2 * i], f0[2 * i + 1]])
+                    ),
+                ));
+            }
+        }
+        let g_ee0 = Pose::from_rotvec(
+            Vector3::from(self.initial_estimate.position_error),
+            Vector3::from(self.initial_estimate.rotation_error),
+        );
+        if Vector3::from(self.initial_estimate.rotation_error).norm() > std::f64::consts::FRAC_PI_2
+        {
+            return Err(Error::invalid(
+                "initial_estimate.rotation_error",
+                "must be below π/2 rad: eq. (13) cannot represent larger estimation errors",
+            ));
+        }
+        let g_co_bar0 = g_co0 * g_ee0.inverse();
+        camera.project(&g_co_bar0, &target).map_err(|e| {
+            Error::invalid(
+                "initial_estimate",
+                format!("the initial estimate puts the target behind the camera: {e}"),
+            )
+        })?;
+        let q0 = DVector::from_vec(self.initial.q.clone());
+        let jb = arm.body_jacobian(&q0);
+        if crate::arm::jacobian_pinv_apply(&jb, &nalgebra::Vector6::zeros()).is_none() {
+            return Err(Error::invalid(
+                "initial.q",
+                "the arm starts at a kinematic singularity",
+            ));
+        }
+        let clf_violations = clf_violations(&self.weights, n);
+        Ok(World {
+            arm,
+            camera,
+            target,
+            g_wc,
+            g_wo0,
+            g_d: self.reference.pose(),
+            g_co_bar0,
+            q0,
+            dq0: DVector::from_vec(self.initial.dq.clone()),
+            clf_violations,
+        })
+    }
+}
+
+fn positive(field: &str, v: f64) -> Result<(), Error> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            field,
+            format!("must be positive and finite, got {v}"),
+        ))
+    }
+}
+
+fn finite_all(field: &str, v: &[f64]) -> Result<(), Error> {
+    match v.iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(Error::invalid(format!("{field}[{i}]"), "must be finite")),
+        None => Ok(()),
+    }
+}
+
+fn multiple_of(field: &str, period: f64, step: f64) -> Result<(), Error> {
+    let k = (period / step).round();
+    if k < 1.0 || ((period - k * step) / step).abs() > 1e-6 {
+        return Err(Error::invalid(
+            field,
+            format!("{period} s is not a whole multiple of timing.plant_step = {step} s"),
+        ));
+    }
+    Ok(())
+}
+
+/// Rotation matrix of a rotation vector (re-exported for scenario authors' tools).
+pub fn rotation(rotvec: [f64; 3]) -> Matrix3<f64> {
+    crate::se3::so3_exp(&Vector3::from(rotvec))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::se3::{error_vector, so3_log};
+
+    fn paper() -> Scenario {
+        Scenario::load("paper-sim").expect("embedded scenario is valid")
+    }
+
+    fn with(edit: impl FnOnce(&mut String)) -> Result<Scenario, Error> {
+        let mut text = Scenario::embedded_text("paper-sim")
+            .expect("embedded")
+            .to_string();
+        edit(&mut text);
+        Scenario::from_toml(&text, "edited")
+    }
+
+    #[test]
+    fn paper_initial_control_error_matches_spec() {
+        // SPEC §9.2 / §11: p_ec(0) ≈ (−0.2939, −0.2934, 0), θ_ec(0) ≈ −1.5559.
+        let w = paper().world().expect("valid");
+        let g_wh = w.arm.forward_kinematics(&w.q0);
+        let g_ec = w.g_d.inverse() * g_wh.inverse() * w.g_wo0;
+        let e = error_vector(&g_ec);
+        assert!(
+            (e[0] + 0.2939).abs() < 1e-4 && (e[1] + 0.2934).abs() < 1e-4 && e[2].abs() < 1e-12,
+            "p_ec(0) = {e}"
+        );
+        let th = so3_log(&g_ec.r);
+        assert!(
+            (th[2] + 1.5559).abs() < 1e-4 && th[0].abs() < 1e-12,
+            "θ_ec(0) = {th}"
+        );
+        assert!(w.clf_violations.is_empty());
+    }
+
+    #[test]
+    fn round_trips_through_toml() {
+        let s = paper();
+        let back = Scenario::from_toml(&s.to_toml(), "round trip").expect("valid");
+        assert_eq!(s, back);
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let err = with(|t| *t = t.replace("seed = 0", "seed = 0\nsede = 1"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("sede"), "{err}");
+    }
+
+    #[test]
+    fn missing_field_is_named() {
+        let err = with(|t| *t = t.replace("duration = 3.0\n", ""))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("duration"), "{err}");
+    }
+
+    #[test]
+    fn wrong_type_is_named() {
+        let err = with(|t| *t = t.replace("duration = 3.0", "duration = \"long\""))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("duration"), "{err}");
+    }
+
+    #[test]
+    fn impossible_values_are_named() {
+        let cases: [(&str, &str, &str); 7] = [
+            (
+                "k_xi = [10.0, 3.0]",
+                "k_xi = [10.0, -3.0]",
+                "passivity.k_xi",
+            ),
+            (
+                "servo_period = 0.001",
+                "servo_period = 0.0013",
+                "timing.servo_period",
+            ),
+            (
+                "control_period = 0.001",
+                "control_period = 0.0",
+                "timing.control_period",
+            ),
+            (
+                "position = [0.3986, 0.0, -0.9]",
+                "position = [0.3986, 0.0, 0.9]",
+                "target.position",
+            ),
+            (
+                "masses = [1.5, 1.0]",
+                "masses = [1.5, 0.0]",
+                "arm.masses[1]",
+            ),
+            (
+                "q = [0.7853981633974483, 0.2617993877991494]",
+                "q = [0.7]",
+                "initial.q",
+            ),
+            ("rho = 1.0", "rho = -1.0", "weights.rho"),
+        ];
+        for (from, to, field) in cases {
+            assert!(
+                Scenario::embedded_text("paper-sim").is_some_and(|t| t.contains(from)),
+                "fixture has {from}"
+            );
+            let err = with(|t| *t = t.replacen(from, to, 1))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains(field),
+                "editing `{to}`: expected an error naming {field}, got: {err}"
+            );
+        }
+    }
+
+    #[test]
+    fn unknown_scenario_is_an_error() {
+        assert!(matches!(
+            Scenario::load("no-such-scenario"),
+            Err(Error::UnknownScenario(_))
+        ));
+    }
+}

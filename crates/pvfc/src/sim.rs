@@ -1,0 +1,431 @@
+//! The closed-loop simulator: plant integration, servo loop, camera and controller, each at
+//! its own period (SPEC §9).
+//!
+//! Time advances in plant steps (RK4, torque held). At each instant the events run in the
+//! order a real system would see them: camera frame → controller update → servo (torque).
+//! - **Camera**: a frame is taken at the first plant step at or after each multiple of
+//!   `camera_period`; it holds the true projected features plus seeded Gaussian pixel noise.
+//! - **Controller update** (every `control_period`): the visual loop computes `e_e` from the
+//!   most recent frame and the current estimate `ḡ_co` (eq. 9, 13), the control error `e_c`
+//!   from eq. (12), then asks the controller for `u_c`, its rate `u̇_c`, `u_e` and `u_ξ`.
+//! - **Between updates**: `u_e` is held and the observer integrates (7) exactly every plant
+//!   step; `u_c` is extrapolated to first order, `u_c(t) = u_c(t_k) + u̇_c (t − t_k)`, and
+//!   `e_c` is held.
+//! - **Servo** (every `servo_period`): `q̇_d = J_b†(q) Ad(g_d) u_c(t)`,
+//!   `q̈_d = d/dt q̇_d` along `(q̇, u̇_c)` (exact, see [`reference_acceleration`]),
+//!   `ξ = q̇ − q̇_d`, and the torque law (16); a passivity controller's `u_ξ = −K_ξ ξ` is
+//!   evaluated here from the current ξ.
+
+use crate::arm::{rk4_step, Manipulator};
+use crate::error::Error;
+use crate::error_system::{energy, stage_cost, ErrorInput, ErrorState};
+use crate::observer::{control_error, VisualMotionObserver};
+use crate::scenario::{Scenario, World};
+use crate::se3::{error_vector, Pose};
+use crate::torque::{reference_acceleration, reference_velocity, torque_law, JointReference};
+use nalgebra::{DVector, Vector6};
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+
+/// What the visual loop hands the controller at an update.
+#[derive(Clone, Debug)]
+pub struct ControlContext<'a> {
+    /// Update time.
+    pub t: f64,
+    /// Joint angles.
+    pub q: &'a DVector<f64>,
+    /// Joint velocities.
+    pub dq: &'a DVector<f64>,
+    /// The model data.
+    pub world: &'a World,
+    /// Estimated control error `g_ec` (eq. 12).
+    pub g_ec: Pose<f64>,
+    /// Recovered estimation error `g_ee` (eq. 13).
+    pub g_ee: Pose<f64>,
+    /// `e_c = e(g_ec)`.
+    pub e_c: Vector6<f64>,
+    /// `e_e = J†(f − f̄)` (eq. 9).
+    pub e_e: Vector6<f64>,
+    /// The `u_c` applied just before this update (its first-order extrapolation to now).
+    pub u_c_applied: Vector6<f64>,
+}
+
+/// How the joint-level input `u_ξ` is produced between updates.
+#[derive(Clone, Debug)]
+pub enum JointInput {
+    /// `u_ξ = −K_ξ ξ`, evaluated at every servo step.
+    Feedback(DVector<f64>),
+    /// A value held until the next update.
+    Hold(DVector<f64>),
+}
+
+/// A controller's command, held until its next update.
+#[derive(Clone, Debug)]
+pub struct Command {
+    /// `u_ξ`.
+    pub u_xi: JointInput,
+    /// `u_c = Ad(g_d⁻¹) u_d`.
+    pub u_c: Vector6<f64>,
+    /// `u̇_c`, used for the first-order hold and for `q̈_d`.
+    pub u_c_rate: Vector6<f64>,
+    /// `u_e`.
+    pub u_e: Vector6<f64>,
+    /// The solver's optimality residual ‖F‖, when there is a solver.
+    pub residual: Option<f64>,
+    /// Wall time of the update (µs), when measured.
+    pub update_us: Option<f64>,
+}
+
+/// A visual feedback controller, updated at the control period.
+pub trait Controller {
+    /// Name written to the summary (`passivity`, `rhc`).
+    fn name(&self) -> &str;
+    /// Computes the command from the visual information.
+    fn update(&mut self, ctx: &ControlContext) -> Result<Command, Error>;
+    /// Controller-specific summary entries (solver statistics, …).
+    fn summary(&self) -> serde_json::Map<String, serde_json::Value> {
+        serde_json::Map::new()
+    }
+}
+
+/// The passivity-based visual feedback law (20) with gains from the scenario.
+pub struct PassivityController {
+    gains: crate::passivity::PassivityGains,
+}
+
+impl PassivityController {
+    /// A controller with these gains.
+    pub fn new(gains: crate::passivity::PassivityGains) -> Self {
+        Self { gains }
+    }
+}
+
+impl Controller for PassivityController {
+    fn name(&self) -> &str {
+        "passivity"
+    }
+
+    fn update(&mut self, ctx: &ControlContext) -> Result<Command, Error> {
+        let w = ctx.world;
+        let u_c = Vector6::from_fn(|i, _| self.gains.k_c[i] * ctx.e_c[i]);
+        let u_e = Vector6::from_fn(|i, _| self.gains.k_e[i] * ctx.e_e[i]);
+        // u̇_c = K_c ė_c, with ė_c predicted by (14) under w = 0 from the current q̇.
+        let e_c_rate = control_error_rate(&w.arm, ctx.q, ctx.dq, &w.g_d, &ctx.g_ec);
+        let u_c_rate = Vector6::from_fn(|i, _| self.gains.k_c[i] * e_c_rate[i]);
+        Ok(Command {
+            u_xi: JointInput::Feedback(DVector::from_vec(self.gains.k_xi.clone())),
+            u_c,
+            u_c_rate,
+            u_e,
+            residual: None,
+            update_us: None,
+        })
+    }
+}
+
+/// `ė_c = d/dt e(g_ec)` with `V_ec = −Ad(g_ec⁻¹) Ad(g_d⁻¹) J_b(q) q̇` (eq. 14, `V_wo = 0`).
+pub fn control_error_rate<A: Manipulator>(
+    arm: &A,
+    q: &DVector<f64>,
+    dq: &DVector<f64>,
+    g_d: &Pose<f64>,
+    g_ec: &Pose<f64>,
+) -> Vector6<f64> {
+    use crate::se3::adjoint_inv_apply;
+    use num_dual::Dual64;
+    let hand = Vector6::from_iterator((arm.body_jacobian(q) * dq).iter().copied());
+    let v_ec = -adjoint_inv_apply(g_ec, &adjoint_inv_apply(g_d, &hand));
+    let s = Dual64::from(0.0).derivative();
+    let moved = g_ec
+        .lift::<Dual64>()
+        .integrate_body(&v_ec.map(Dual64::from), s);
+    error_vector(&moved).map(|x| x.eps)
+}
+
+/// One row of `trajectory.csv`, recorded at every servo step.
+#[derive(Clone, Debug)]
+pub struct Record {
+    /// Time (s).
+    pub t: f64,
+    /// Joint angles.
+    pub q: DVector<f64>,
+    /// Joint velocities.
+    pub dq: DVector<f64>,
+    /// Applied torque.
+    pub tau: DVector<f64>,
+    /// Actual control error `e(g_d⁻¹ g_ho)` from the true poses.
+    pub e_r: Vector6<f64>,
+    /// Estimated control error the controller used.
+    pub e_c: Vector6<f64>,
+    /// Estimated estimation error `e_e` the controller used.
+    pub e_e: Vector6<f64>,
+    /// `ξ = q̇ − q̇_d`.
+    pub xi: DVector<f64>,
+    /// ‖x‖ of the true error state.
+    pub state_norm: f64,
+    /// V of the true error state (eq. 19).
+    pub energy: f64,
+    /// l of the true error state and the applied input (eq. 23).
+    pub stage_cost: f64,
+    /// Hand position `p_wh`.
+    pub p_wh: [f64; 3],
+    /// Target position `p_wo`.
+    pub p_wo: [f64; 3],
+    /// Solver residual at the last update (NaN without a solver).
+    pub residual: f64,
+    /// Wall time of the last update in µs (NaN when not measured).
+    pub update_us: f64,
+}
+
+/// Events counted during a run.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct EventCounts {
+    /// Controller updates.
+    pub control_updates: usize,
+    /// Camera frames taken.
+    pub camera_frames: usize,
+    /// Updates where eq. (13) had to clamp ‖e_R,ee‖ > 1.
+    pub estimate_clamped: usize,
+}
+
+/// The result of a run.
+#[derive(Clone, Debug)]
+pub struct RunResult {
+    /// One record per servo step, t = 0 included.
+    pub records: Vec<Record>,
+    /// Counted events.
+    pub events: EventCounts,
+    /// Largest single-step increase of V seen (negative if V always fell).
+    pub max_energy_increase: f64,
+    /// Wall-clock time of the run (s).
+    pub wall_time_s: f64,
+}
+
+/// Tolerance on single-step increases of V for `energy_nonincreasing`: 1e−9 · V(0). The
+/// controller is sampled, so V may rise by round-off-sized amounts where it is nearly flat.
+pub const ENERGY_TOLERANCE: f64 = 1e-9;
+
+/// Integral cost (33), `J_I = ∫₀^I l dt`, by the trapezoid rule over the records with t ≤ I.
+pub fn integral_cost(records: &[Record], horizon: f64) -> f64 {
+    records
+        .windows(2)
+        .take_while(|w| w[1].t <= horizon + 1e-12)
+        .map(|w| 0.5 * (w[0].stage_cost + w[1].stage_cost) * (w[1].t - w[0].t))
+        .sum()
+}
+
+/// Runs a scenario in closed loop with `controller`, calling `progress(fraction)` as it goes.
+pub fn simulate(
+    scenario: &Scenario,
+    controller: &mut dyn Controller,
+    mut progress: impl FnMut(f64),
+) -> Result<RunResult, Error> {
+    let started = std::time::Instant::now();
+    let world = scenario.world()?;
+    let arm = &world.arm;
+    let timing = &scenario.timing;
+    let h = timing.plant_step;
+    let total_steps = (scenario.duration / h).round() as u64;
+    let servo_every = (timing.servo_period / h).round() as u64;
+    let control_every = (timing.control_period / h).round() as u64;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(scenario.seed);
+    let noise = Normal::new(0.0, scenario.noise.pixel_sigma.max(0.0))
+        .map_err(|e| Error::invalid("noise.pixel_sigma", e.to_string()))?;
+
+    let mut q = world.q0.clone();
+    let mut dq = world.dq0.clone();
+    let g_wo = world.g_wo0; // static target
+    let mut observer = VisualMotionObserver::new(world.g_co_bar0);
+    let mut features: Option<DVector<f64>> = None;
+    let mut next_frame_time = 0.0;
+    let mut command: Option<Command> = None;
+    let mut command_time = 0.0;
+    let mut e_c_held = Vector6::zeros();
+    let mut e_e_held = Vector6::zeros();
+    let mut tau = DVector::zeros(arm.dof());
+    let mut records = Vec::with_capacity((total_steps / servo_every + 1) as usize);
+    let mut events = EventCounts::default();
+    let mut max_energy_increase = f64::NEG_INFINITY;
+    let mut last_energy: Option<f64> = None;
+    let report_every = (total_steps / 200).max(1);
+
+    for step in 0..=total_steps {
+        let t = step as f64 * h;
+        // Camera frame.
+        if t + 1e-12 >= next_frame_time {
+            let g_co = world.g_wc.inverse() * g_wo;
+            let mut f = world.camera.project(&g_co, &world.target)?;
+            if scenario.noise.pixel_sigma > 0.0 {
+                for v in f.iter_mut() {
+                    *v += noise.sample(&mut rng);
+                }
+            }
+            features = Some(f);
+            events.camera_frames += 1;
+            while next_frame_time <= t + 1e-12 {
+                next_frame_time += timing.camera_period;
+            }
+        }
+        // Controller update.
+        if step % control_every == 0 {
+            let f = features.as_ref().ok_or_else(|| {
+                Error::invalid("timing.camera_period", "no frame before the first update")
+            })?;
+            let est = observer.estimation_error(&world.camera, &world.target, f)?;
+            if est.clamped {
+                events.estimate_clamped += 1;
+            }
+            let g_wh = arm.forward_kinematics(&q);
+            let g_ch = world.g_wc.inverse() * g_wh;
+            let g_ec = control_error(&world.g_d, &g_ch, observer.estimate(), &est.g_ee);
+            let e_c = error_vector(&g_ec);
+            let u_c_applied = command
+                .as_ref()
+                .map(|c| c.u_c + c.u_c_rate * (t - command_time))
+                .unwrap_or_else(Vector6::zeros);
+            let ctx = ControlContext {
+                t,
+                q: &q,
+                dq: &dq,
+                world: &world,
+                g_ec,
+                g_ee: est.g_ee,
+                e_c,
+                e_e: est.e_e,
+                u_c_applied,
+            };
+            let cmd = controller.update(&ctx)?;
+            check_finite(
+                t,
+                "controller command",
+                cmd.u_c
+                    .iter()
+                    .chain(cmd.u_e.iter())
+                    .chain(cmd.u_c_rate.iter()),
+            )?;
+            command = Some(cmd);
+            command_time = t;
+            e_c_held = e_c;
+            e_e_held = est.e_e;
+            events.control_updates += 1;
+        }
+        let cmd = command
+            .as_ref()
+            .ok_or_else(|| Error::invalid("timing.control_period", "no update at t = 0"))?;
+        // Servo.
+        if step % servo_every == 0 {
+            let u_c = cmd.u_c + cmd.u_c_rate * (t - command_time);
+            let dq_d = reference_velocity(arm, &q, &world.g_d, &u_c)?;
+            let ddq_d = reference_acceleration(arm, &q, &dq, &world.g_d, &u_c, &cmd.u_c_rate)?;
+            let xi = &dq - &dq_d;
+            let reference = JointReference {
+                velocity: dq_d,
+                acceleration: ddq_d,
+            };
+            let u_xi = match &cmd.u_xi {
+                JointInput::Feedback(k) => -xi.component_mul(k),
+                JointInput::Hold(v) => v.clone(),
+            };
+            tau = torque_law(arm, &q, &dq, &reference, &world.g_d, &e_c_held, &u_xi);
+            check_finite(t, "torque", tau.iter())?;
+
+            // Record the true state.
+            let g_wh = arm.forward_kinematics(&q);
+            let g_ho = g_wh.inverse() * g_wo;
+            let g_co = world.g_wc.inverse() * g_wo;
+            let x_true = ErrorState {
+                xi: xi.clone(),
+                g_ec: world.g_d.inverse() * g_ho,
+                g_ee: observer.estimate().inverse() * g_co,
+            };
+            let u = ErrorInput {
+                u_xi: u_xi.clone(),
+                u_c,
+                u_e: cmd.u_e,
+            };
+            let v = energy(arm, &q, &x_true);
+            if let Some(prev) = last_energy {
+                max_energy_increase = max_energy_increase.max(v - prev);
+            }
+            last_energy = Some(v);
+            records.push(Record {
+                t,
+                q: q.clone(),
+                dq: dq.clone(),
+                tau: tau.clone(),
+                e_r: error_vector(&x_true.g_ec),
+                e_c: e_c_held,
+                e_e: e_e_held,
+                xi,
+                state_norm: x_true.vector().norm(),
+                energy: v,
+                stage_cost: stage_cost(&scenario.weights, &x_true, &u),
+                p_wh: g_wh.p.into(),
+                p_wo: g_wo.p.into(),
+                residual: cmd.residual.unwrap_or(f64::NAN),
+                update_us: cmd.update_us.unwrap_or(f64::NAN),
+            });
+        }
+        if step == total_steps {
+            break;
+        }
+        // Plant and observer over one plant step.
+        (q, dq) = rk4_step(arm, &q, &dq, &tau, h)?;
+        check_finite(t + h, "joint state", q.iter().chain(dq.iter()))?;
+        observer.propagate(&cmd.u_e, h);
+        if step % report_every == 0 {
+            progress(step as f64 / total_steps as f64);
+        }
+    }
+    progress(1.0);
+    Ok(RunResult {
+        records,
+        events,
+        max_energy_increase,
+        wall_time_s: started.elapsed().as_secs_f64(),
+    })
+}
+
+fn check_finite<'a>(
+    t: f64,
+    what: &str,
+    mut values: impl Iterator<Item = &'a f64>,
+) -> Result<(), Error> {
+    if values.all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(Error::Diverged {
+            t,
+            what: what.to_string(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn control_error_rate_matches_difference() {
+        let s = Scenario::load("paper-sim").expect("valid");
+        let w = s.world().expect("valid");
+        let q = DVector::from_row_slice(&[0.5, 0.3]);
+        let dq = DVector::from_row_slice(&[0.4, -0.9]);
+        let g_ec = Pose::from_rotvec(
+            nalgebra::Vector3::new(0.1, -0.2, 0.0),
+            nalgebra::Vector3::new(0.0, 0.0, 0.7),
+        );
+        let rate = control_error_rate(&w.arm, &q, &dq, &w.g_d, &g_ec);
+        // Difference along the true motion: g_ec(t) = g_d⁻¹ g_wh(q + q̇ t)⁻¹ g_wo with g_wo fixed
+        // so that g_ec(0) is the given pose.
+        let g_wo = w.arm.forward_kinematics(&q) * w.g_d * g_ec;
+        let e = |t: f64| {
+            error_vector(
+                &(w.g_d.inverse() * w.arm.forward_kinematics(&(&q + &dq * t)).inverse() * g_wo),
+            )
+        };
+        let h = 1e-6;
+        let fd = (e(h) - e(-h)) / (2.0 * h);
+        assert!((rate - fd).norm() < 1e-7, "{rate} vs {fd}");
+    }
+}
