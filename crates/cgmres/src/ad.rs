@@ -257,7 +257,10 @@ fn rel_err(h: &[f64], a: &[f64]) -> f64 {
     h.iter()
         .zip(a)
         .map(|(h, a)| (h - a).abs())
-        .fold(0.0, |m: f64, e| if e.is_nan() { f64::NAN } else { m.max(e) })
+        .fold(
+            0.0,
+            |m: f64, e| if e.is_nan() { f64::NAN } else { m.max(e) },
+        )
         / scale
 }
 
@@ -271,7 +274,8 @@ pub fn check_derivatives<P: OcpProblem>(
     let nx = problem.state_dim();
     let nu = problem.input_dim();
     let mut ad = AdScratch::new(nx, nu);
-    let (mut hx, mut hu, mut ax, mut au) = (vec![0.0; nx], vec![0.0; nu], vec![0.0; nx], vec![0.0; nu]);
+    let (mut hx, mut hu, mut ax, mut au) =
+        (vec![0.0; nx], vec![0.0; nu], vec![0.0; nx], vec![0.0; nu]);
     let mut out = DerivativeCheck {
         stage_max_error: None,
         terminal_max_error: None,
@@ -283,7 +287,11 @@ pub fn check_derivatives<P: OcpProblem>(
             ("lambda_next", p.lambda_next.len(), nx),
         ] {
             if len != expected {
-                return Err(CgmresError::DimensionMismatch { what, expected, got: len });
+                return Err(CgmresError::DimensionMismatch {
+                    what,
+                    expected,
+                    got: len,
+                });
             }
         }
         if !(p.dt >= 0.0 && p.dt.is_finite()) {
@@ -294,7 +302,16 @@ pub fn check_derivatives<P: OcpProblem>(
             });
         }
         if problem.stage_gradient(p.t, p.x, p.u, p.dt, p.lambda_next, &mut hx, &mut hu) {
-            ad.stage_gradient(problem, p.t, p.x, p.u, p.dt, p.lambda_next, &mut ax, &mut au);
+            ad.stage_gradient(
+                problem,
+                p.t,
+                p.x,
+                p.u,
+                p.dt,
+                p.lambda_next,
+                &mut ax,
+                &mut au,
+            );
             let e = rel_err(&hx, &ax).max(rel_err(&hu, &au));
             let prev = out.stage_max_error.unwrap_or(0.0);
             out.stage_max_error = Some(if e.is_nan() { f64::NAN } else { prev.max(e) });

@@ -58,7 +58,9 @@ pub enum CgmresError {
         gmres_residual: f64,
     },
     /// `‖F‖` exceeds the configured divergence threshold (the step was still applied).
-    #[error("optimality residual diverged: ‖F‖ = {residual_norm:e} exceeds the threshold {threshold:e}")]
+    #[error(
+        "optimality residual diverged: ‖F‖ = {residual_norm:e} exceeds the threshold {threshold:e}"
+    )]
     Diverged {
         /// `‖F(U, x, t)‖` at the start of the update.
         residual_norm: f64,

@@ -130,7 +130,7 @@ impl Gmres {
             self.g[k] *= cs;
             res = self.g[k + 1].abs();
             k += 1;
-            if !(hnext > 1e-14 * beta) || res <= tol * scale || !res.is_finite() {
+            if hnext.is_nan() || hnext <= 1e-14 * beta || res <= tol * scale || !res.is_finite() {
                 break;
             }
             if let Some(d) = deadline {
@@ -171,7 +171,9 @@ mod tests {
     fn gmres_solves_small_nonsymmetric_system_exactly_in_n_steps() {
         let a = [[4.0, 1.0, 0.5], [-1.0, 3.0, 2.0], [0.0, 1.0, 5.0]];
         let xs = [1.0, -2.0, 0.5];
-        let b: Vec<f64> = (0..3).map(|i| (0..3).map(|j| a[i][j] * xs[j]).sum()).collect();
+        let b: Vec<f64> = (0..3)
+            .map(|i| (0..3).map(|j| a[i][j] * xs[j]).sum())
+            .collect();
         let mut g = Gmres::new(3, 3);
         let mut x = vec![0.1, 0.0, 0.0];
         let out = g.solve(
@@ -186,7 +188,12 @@ mod tests {
             None,
         );
         for i in 0..3 {
-            assert!((x[i] - xs[i]).abs() < 1e-12, "x[{i}]: expected {}, got {}", xs[i], x[i]);
+            assert!(
+                (x[i] - xs[i]).abs() < 1e-12,
+                "x[{i}]: expected {}, got {}",
+                xs[i],
+                x[i]
+            );
         }
         assert!(out.residual < 1e-12, "residual {}", out.residual);
     }

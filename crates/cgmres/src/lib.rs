@@ -1,5 +1,77 @@
 //! Ohtsuka's continuation/GMRES (C/GMRES) real-time nonlinear model predictive control.
-//! (crate docs below are filled in later)
+//!
+//! The user writes only the model — dynamics `f(t, x, u)`, stage cost `l(t, x, u)`, terminal
+//! cost `φ(t, x)`, dimensions, optional input bounds and optionally a discrete step Φ — once,
+//! generically over the scalar ([`OcpProblem`], [`Real`]). The solver owns the discretization,
+//! derives every derivative exactly by forward-mode automatic differentiation (chunked
+//! `DualSVec64<K>`, allocation-free), and runs one continuation step per sampling period.
+//!
+//! # Method (Ohtsuka, Automatica 40(4), 2004)
+//! - Horizon `T(t)` (fixed, or `T_f(1 − e^{−α t})`), `Δτ = T/N`, `t_i = t + iΔτ`.
+//! - Prediction `x_0 = x(t)`, `x_{i+1} = Φ(t_i, x_i, u_i, Δτ)` (default Euler `x_i + f Δτ`);
+//!   discrete cost `J_d = Σ l(t_i, x_i, u_i) Δτ + φ(t_N, x_N)`.
+//! - Costates `λ_N = ∂φ/∂x(x_N)ᵀ`, `λ_i = (∂Φ/∂x)ᵀ λ_{i+1} + (∂l/∂x)ᵀ Δτ`.
+//! - Optimality residual `F_i = [(∂l/∂u)ᵀ Δτ + (∂Φ/∂u)ᵀ λ_{i+1}] / Δτ` (`= ∇_{u_i} J_d / Δτ`;
+//!   for Euler exactly `∂H/∂u`, `H = l + λᵀf`), plus the dummy-input rows for bounds.
+//! - Continuation `Ḟ = −ζF`: `F_U U̇ = −ζF − F_x ẋ − F_t`, solved by matrix-free GMRES with
+//!   forward differences of step h, `k_max` iterations, warm-started from the previous U̇;
+//!   `U ← U + U̇ Δt`.
+//! - Bounds `u_min ≤ u_j ≤ u_max` by Ohtsuka's dummy input: `(u − u_min)(u − u_max) + v² = 0`,
+//!   penalty `−r_v v` in `l`, multiplier `μ`; per stage the unknowns are `[u; v; μ]`.
+//! - [`Shooting::Multiple`]: the states and costates are unknowns too, their residuals decay as
+//!   `e^{−ζt}`, and the linear system is condensed so GMRES still runs in the space of U.
+//!
+//! # Example
+//! ```
+//! use cgmres::{Cgmres, Horizon, OcpProblem, Real, Settings};
+//!
+//! /// A damped pendulum driven by a torque, to be brought to rest at the bottom.
+//! struct Pendulum;
+//!
+//! impl OcpProblem for Pendulum {
+//!     fn state_dim(&self) -> usize { 2 }
+//!     fn input_dim(&self) -> usize { 1 }
+//!     fn dynamics<S: Real>(&self, _t: S, x: &[S], u: &[S], dx: &mut [S]) {
+//!         dx[0] = x[1];
+//!         dx[1] = -x[0].sin() * 9.81 - x[1] * 0.1 + u[0];
+//!     }
+//!     fn stage_cost<S: Real>(&self, _t: S, x: &[S], u: &[S]) -> S {
+//!         (x[0] * x[0] + x[1] * x[1] * 0.1 + u[0] * u[0] * 0.01) * 0.5
+//!     }
+//!     fn terminal_cost<S: Real>(&self, _t: S, x: &[S]) -> S {
+//!         (x[0] * x[0] + x[1] * x[1]) * 0.5
+//!     }
+//! }
+//!
+//! # fn main() -> Result<(), cgmres::CgmresError> {
+//! let settings = Settings {
+//!     horizon: Horizon::Growing { t_final: 1.0, alpha: 1.0 },
+//!     n_steps: 20,
+//!     sampling_period: 1e-3,
+//!     k_max: 5,
+//!     ..Settings::default()
+//! };
+//! let mut solver = Cgmres::new(Pendulum, settings)?;
+//! let mut x = [1.0, 0.0];
+//! solver.initialise(0.0, &x, None)?; // zero-horizon Newton-GMRES
+//! let mut dx = [0.0; 2];
+//! for k in 0..1000 {
+//!     let t = k as f64 * 1e-3;
+//!     let report = solver.update(t, &x)?; // allocation-free
+//!     // ‖F‖: a short start-up transient, then small.
+//!     assert!(report.residual_norm < if t < 0.05 { 0.1 } else { 1e-3 });
+//!     let u = solver.optimal_input();
+//!     Pendulum.dynamics(t, &x, u, &mut dx); // the "plant"
+//!     x = [x[0] + dx[0] * 1e-3, x[1] + dx[1] * 1e-3];
+//! }
+//! assert!(x[0].abs() < 0.5, "the pendulum moved towards rest: {x:?}");
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! A hand-written derivative path for the hot loop can be provided by overriding
+//! [`OcpProblem::stage_gradient`] / [`OcpProblem::terminal_gradient`]; test it against AD with
+//! [`check_derivatives`].
 
 mod ad;
 mod core;

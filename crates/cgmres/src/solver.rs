@@ -236,7 +236,8 @@ impl<P: OcpProblem> Cgmres<P> {
                 });
             }
         }
-        let (mut f, mut fz, mut zt, mut jv) = (vec![0.0; nz], vec![0.0; nz], vec![0.0; nz], vec![0.0; nz]);
+        let (mut f, mut fz, mut zt, mut jv) =
+            (vec![0.0; nz], vec![0.0; nz], vec![0.0; nz], vec![0.0; nz]);
         let mut gm = Gmres::new(nz, nz);
         let tol = 1e-10;
         let max_iter = 100;
@@ -270,7 +271,7 @@ impl<P: OcpProblem> Cgmres<P> {
             );
             fnorm = self.line_search_block(&mut z, &dz, x0, t0, &mut f, fnorm, &mut jv);
         }
-        if !(fnorm <= tol) {
+        if fnorm.is_nan() || fnorm > tol {
             return Err(CgmresError::NotConverged {
                 iterations: it,
                 residual_norm: fnorm,
@@ -342,7 +343,8 @@ impl<P: OcpProblem> Cgmres<P> {
         let mut up = vec![0.0; dim];
         let mut xs = vec![0.0; self.pred.len()];
         let mut ls = vec![0.0; self.pred.len()];
-        self.core.sweep(&self.u, x, t, None, &mut xs, &mut ls, &mut f);
+        self.core
+            .sweep(&self.u, x, t, None, &mut xs, &mut ls, &mut f);
         let mut fnorm = norm(&f);
         let mut it = 0;
         while it < max_iterations && fnorm >= tol {
@@ -418,8 +420,15 @@ impl<P: OcpProblem> Cgmres<P> {
     /// Multiple shooting: states and costates consistent with the current U (residuals zero).
     fn sync_multiple_shooting(&mut self, t: f64, x: &[f64]) {
         let nx = self.core.nx;
-        self.core
-            .sweep(&self.u, x, t, None, &mut self.pred, &mut self.lams, &mut self.f0);
+        self.core.sweep(
+            &self.u,
+            x,
+            t,
+            None,
+            &mut self.pred,
+            &mut self.lams,
+            &mut self.f0,
+        );
         self.xs_ms.copy_from_slice(&self.pred[nx..]);
         self.ls_ms.copy_from_slice(&self.lams[nx..]);
     }
@@ -495,8 +504,15 @@ impl<P: OcpProblem> Cgmres<P> {
             let c = norm(&self.fl);
             (a * a + b * b + c * c).sqrt()
         } else {
-            self.core
-                .sweep(&self.u, x, t, None, &mut self.pred, &mut self.lams, &mut self.f0);
+            self.core.sweep(
+                &self.u,
+                x,
+                t,
+                None,
+                &mut self.pred,
+                &mut self.lams,
+                &mut self.f0,
+            );
             norm(&self.f0)
         };
         if !all_finite(&self.pred) {
@@ -524,7 +540,15 @@ impl<P: OcpProblem> Cgmres<P> {
             None
         };
         // F(U, x', t')
-        core.sweep(&self.u, &self.x0p, tp, off, &mut self.xs_w, &mut self.ls_w, &mut self.f1);
+        core.sweep(
+            &self.u,
+            &self.x0p,
+            tp,
+            off,
+            &mut self.xs_w,
+            &mut self.ls_w,
+            &mut self.f1,
+        );
         for ((b, &f0), &f1) in self.b.iter_mut().zip(&self.f0).zip(&self.f1) {
             *b = -zeta * f0 - (f1 - f0) / h;
         }
@@ -627,8 +651,15 @@ impl<P: OcpProblem> Cgmres<P> {
             self.pred[..nx].copy_from_slice(x);
             self.pred[nx..].copy_from_slice(&self.xs_ms);
         } else {
-            self.core
-                .sweep(&self.u, x, t, None, &mut self.pred, &mut self.lams, &mut self.f0);
+            self.core.sweep(
+                &self.u,
+                x,
+                t,
+                None,
+                &mut self.pred,
+                &mut self.lams,
+                &mut self.f0,
+            );
         }
         if !all_finite(&self.f0) {
             return Err(CgmresError::NonFiniteModel {

@@ -1,5 +1,6 @@
 //! The cart-pole swing-up of spec/cartpole.md (shortened): hand-written derivatives agree with
 //! AD, and the closed loop swings up within the bounds.
+#![allow(clippy::needless_range_loop)]
 
 mod common;
 
@@ -20,12 +21,21 @@ fn hand_written_derivatives_match_ad_at_fixed_points() {
         .collect();
     let points: Vec<_> = pts
         .iter()
-        .map(|(x, u, l, dt)| DerivativePoint { t: 0.0, x, u, dt: *dt, lambda_next: l })
+        .map(|(x, u, l, dt)| DerivativePoint {
+            t: 0.0,
+            x,
+            u,
+            dt: *dt,
+            lambda_next: l,
+        })
         .collect();
     let c = check_derivatives(&CartPoleHand, &points).unwrap();
     let (s, t) = (c.stage_max_error.unwrap(), c.terminal_max_error.unwrap());
     eprintln!("cart-pole hand vs AD: stage {s:e}, terminal {t:e}");
-    assert!(s < 1e-9 && t < 1e-9, "expected errors < 1e-9, got stage {s:e}, terminal {t:e}");
+    assert!(
+        s < 1e-9 && t < 1e-9,
+        "expected errors < 1e-9, got stage {s:e}, terminal {t:e}"
+    );
     // The AD-only model reports no hand-written path.
     let none = check_derivatives(&CartPole, &points).unwrap();
     assert_eq!(none.stage_max_error, None);
@@ -56,13 +66,59 @@ fn swing_up(shooting: Shooting, k_max: usize) {
         st.upright_from, st.max_abs_u, st.max_f_swing, st.max_f_after, st.errors
     );
     assert_eq!(st.errors, 0, "solver errors: {:?}", st.first_error);
-    assert!(st.upright_from < 3.0, "expected upright (|θ−π| < 0.1) before 3 s and to the end, got {}", st.upright_from);
-    assert!(st.final_theta_err < 0.05, "final |θ − π| = {}", st.final_theta_err);
-    assert!(st.max_abs_u <= U_MAX + 1e-3, "input bound exceeded: max |u| = {}", st.max_abs_u);
-    assert!(st.max_f_after < 0.1, "‖F‖ after the swing = {}, expected < 0.1", st.max_f_after);
+    assert!(
+        st.upright_from < 3.0,
+        "expected upright (|θ−π| < 0.1) before 3 s and to the end, got {}",
+        st.upright_from
+    );
+    assert!(
+        st.final_theta_err < 0.05,
+        "final |θ − π| = {}",
+        st.final_theta_err
+    );
+    assert!(
+        st.max_abs_u <= U_MAX + 1e-3,
+        "input bound exceeded: max |u| = {}",
+        st.max_abs_u
+    );
+    assert!(
+        st.max_f_after < 0.1,
+        "‖F‖ after the swing = {}, expected < 0.1",
+        st.max_f_after
+    );
 }
 
 #[test]
 fn cartpole_swings_up_multiple_shooting() {
     swing_up(Shooting::Multiple, 8);
+}
+
+/// Single shooting at the benchmark's k_max = 5 swings up and stays upright, but (like the C++
+/// reference, which reaches 15.38) it overshoots the bound during the swing and its ‖F‖ stays
+/// O(1–10) after it; this test pins that behaviour so a regression is seen.
+#[test]
+fn cartpole_swings_up_single_shooting_kmax5() {
+    let mut s = Cgmres::new(CartPoleHand, settings(Shooting::Single, 5, 100)).unwrap();
+    s.initialise(0.0, &[0.0; 4], None).unwrap();
+    let st = run_closed_loop(&mut s, 4.0, 3.0, false);
+    eprintln!(
+        "Single k_max=5: upright from {:.3} s, max|u| = {:.5}, max‖F‖ swing {:.3e}, after 3 s {:.3e}",
+        st.upright_from, st.max_abs_u, st.max_f_swing, st.max_f_after
+    );
+    assert_eq!(st.errors, 0, "solver errors: {:?}", st.first_error);
+    assert!(
+        st.upright_from < 3.0,
+        "expected upright before 3 s, got {}",
+        st.upright_from
+    );
+    assert!(
+        st.max_abs_u < 16.0,
+        "max |u| = {}, expected < 16",
+        st.max_abs_u
+    );
+    assert!(
+        st.max_f_after < 20.0,
+        "‖F‖ after the swing = {}",
+        st.max_f_after
+    );
 }

@@ -1,5 +1,6 @@
 //! F(U, x, t) is the gradient of the discrete cost: `F = ∇_U J_d / Δτ` (SPEC §8.3), for Euler and
 //! for non-Euler transitions, checked by central finite differences of J_d.
+#![allow(clippy::needless_range_loop)]
 
 mod common;
 
@@ -46,7 +47,9 @@ fn gradient_error(step: StepKind, u: &[f64], x0: &[f64], t: f64) -> f64 {
 }
 
 fn fixed_point(n: usize) -> Vec<f64> {
-    (0..2 * n).map(|k| 0.3 * ((k as f64) * 0.7).sin() - 0.1).collect()
+    (0..2 * n)
+        .map(|k| 0.3 * ((k as f64) * 0.7).sin() - 0.1)
+        .collect()
 }
 
 #[test]
@@ -67,7 +70,10 @@ fn residual_is_gradient_of_discrete_cost_rk2_step() {
 fn residual_is_gradient_of_discrete_cost_rotation_step() {
     let e = gradient_error(StepKind::Rotation, &fixed_point(8), &[0.4, -0.3, 0.2], 0.3);
     eprintln!("rotation gradient relative error {e:e}");
-    assert!(e < 1e-6, "rotation step: expected relative error < 1e-6, got {e:e}");
+    assert!(
+        e < 1e-6,
+        "rotation step: expected relative error < 1e-6, got {e:e}"
+    );
 }
 
 #[test]
@@ -81,8 +87,15 @@ fn non_euler_step_changes_the_residual() {
     b.set_solution(&u).unwrap();
     let fa = a.evaluate_residual(0.0, &x0).unwrap().to_vec();
     let fb = b.evaluate_residual(0.0, &x0).unwrap().to_vec();
-    let d: f64 = fa.iter().zip(&fb).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
-    assert!(d > 1e-4, "expected Euler and rotation residuals to differ, max diff {d:e}");
+    let d: f64 = fa
+        .iter()
+        .zip(&fb)
+        .map(|(p, q)| (p - q).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        d > 1e-4,
+        "expected Euler and rotation residuals to differ, max diff {d:e}"
+    );
 }
 
 proptest! {

@@ -1,5 +1,6 @@
 //! On a linear-quadratic problem the converged C/GMRES solution equals the discrete Riccati
 //! solution of the same Euler-discretized problem.
+#![allow(clippy::needless_range_loop)]
 
 use cgmres::{Cgmres, Horizon, OcpProblem, Real, Settings, Shooting};
 use nalgebra::{DMatrix, DVector};
@@ -65,7 +66,10 @@ fn riccati_inputs(x0: &[f64], horizon: f64, n: usize) -> Vec<f64> {
     let mut gains = vec![DMatrix::zeros(2, 3); n];
     for i in (0..n).rev() {
         let s = &r + bd.transpose() * &p * &bd;
-        let k = s.lu().solve(&(bd.transpose() * &p * &ad)).expect("R + BᵀPB invertible");
+        let k = s
+            .lu()
+            .solve(&(bd.transpose() * &p * &ad))
+            .expect("R + BᵀPB invertible");
         p = &q + ad.transpose() * &p * &ad - ad.transpose() * &p * &bd * &k;
         gains[i] = k;
     }
@@ -98,7 +102,10 @@ fn check(shooting: Shooting) {
         .zip(got)
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max);
-    eprintln!("{shooting:?}: max |U − U_Riccati| = {err:e}, {} Newton iterations, ‖F‖ = {:e}", rep.iterations, rep.residual_norm);
+    eprintln!(
+        "{shooting:?}: max |U − U_Riccati| = {err:e}, {} Newton iterations, ‖F‖ = {:e}",
+        rep.iterations, rep.residual_norm
+    );
     assert!(
         err < 1e-8,
         "{shooting:?}: max |U − U_Riccati| = {err:e} (expected < 1e-8) after {} Newton iterations; U[0..2] = {:?}, Riccati {:?}",
@@ -149,5 +156,8 @@ fn continuation_tracks_riccati_solution_along_closed_loop() {
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max);
     eprintln!("tracking: max |U − U_Riccati| = {err:e}");
-    assert!(err < 5e-5, "after 200 updates max |U − U_Riccati| = {err:e}, expected < 5e-5");
+    assert!(
+        err < 5e-5,
+        "after 200 updates max |U − U_Riccati| = {err:e}, expected < 5e-5"
+    );
 }

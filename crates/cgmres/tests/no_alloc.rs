@@ -1,5 +1,6 @@
 //! `update` performs no heap allocation after construction (counting global allocator; this
 //! file is its own test binary, and it holds a single test so no other thread allocates).
+#![allow(clippy::needless_range_loop)]
 
 mod common;
 
@@ -50,10 +51,16 @@ fn update_does_not_allocate() {
         let mut a = Cgmres::new(CartPole, st.clone()).unwrap();
         a.initialise(0.0, &[0.0; 4], None).unwrap();
         let n = count_updates(&mut a);
-        assert_eq!(n, 0, "{shooting:?}/AD: expected 0 allocations in 300 updates, got {n}");
+        assert_eq!(
+            n, 0,
+            "{shooting:?}/AD: expected 0 allocations in 300 updates, got {n}"
+        );
         let mut h = Cgmres::new(CartPoleHand, st).unwrap();
         h.initialise(0.0, &[0.0; 4], None).unwrap();
         let n = count_updates(&mut h);
-        assert_eq!(n, 0, "{shooting:?}/hand: expected 0 allocations in 300 updates, got {n}");
+        assert_eq!(
+            n, 0,
+            "{shooting:?}/hand: expected 0 allocations in 300 updates, got {n}"
+        );
     }
 }

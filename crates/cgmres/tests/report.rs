@@ -1,4 +1,5 @@
 //! The update report: residual, GMRES iterations and residual, time, budget.
+#![allow(clippy::needless_range_loop)]
 
 mod common;
 
@@ -13,7 +14,10 @@ fn time_budget_stops_gmres_early_and_says_so() {
     let mut s = Cgmres::new(CartPoleHand, st).unwrap();
     s.initialise(0.0, &[0.0; 4], None).unwrap();
     let r = s.update(0.0, &[0.0; 4]).unwrap();
-    assert_eq!(r.gmres_iterations, 1, "expected 1 iteration under a 1 ns budget");
+    assert_eq!(
+        r.gmres_iterations, 1,
+        "expected 1 iteration under a 1 ns budget"
+    );
     assert!(r.budget_exhausted, "report must say the budget was spent");
 }
 
@@ -25,10 +29,18 @@ fn report_fields_are_consistent() {
     let f = s.evaluate_residual(0.0, &x).unwrap().to_vec();
     let expected = f.iter().map(|v| v * v).sum::<f64>().sqrt();
     let r = s.update(0.0, &x).unwrap();
-    assert!((r.residual_norm - expected).abs() <= 1e-12 * expected, "{} vs {expected}", r.residual_norm);
+    assert!(
+        (r.residual_norm - expected).abs() <= 1e-12 * expected,
+        "{} vs {expected}",
+        r.residual_norm
+    );
     assert_eq!(r.gmres_iterations, 5);
     assert!(!r.budget_exhausted);
-    assert!(r.gmres_residual >= 0.0 && r.gmres_residual < 1.0, "relative GMRES residual {}", r.gmres_residual);
+    assert!(
+        r.gmres_residual >= 0.0 && r.gmres_residual < 1.0,
+        "relative GMRES residual {}",
+        r.gmres_residual
+    );
     assert!(r.elapsed > Duration::ZERO);
     assert_eq!(r.horizon, 2.0);
     assert_eq!(s.predicted_states().len(), 101 * 4);

@@ -2,7 +2,7 @@
 //!
 //! `CartPole` uses the AD path only; `CartPoleHand` adds hand-written derivatives of the Euler
 //! step (checked against AD in `tests/cartpole.rs`).
-#![allow(dead_code)]
+#![allow(dead_code, clippy::needless_range_loop)]
 
 use cgmres::{InputBound, OcpProblem, Real};
 
@@ -154,6 +154,9 @@ pub struct RunStats {
     /// First time after which |θ − π| < 0.1 rad (and |θ̇| small) holds to the end; NaN if never.
     pub upright_from: f64,
     pub max_abs_u: f64,
+    /// max ‖F‖ over the first 20 ms (the zero-horizon initial guess used at the full horizon).
+    pub max_f_start: f64,
+    /// max ‖F‖ over [20 ms, swing_end).
     pub max_f_swing: f64,
     pub max_f_after: f64,
     pub final_theta_err: f64,
@@ -205,13 +208,16 @@ pub fn run_closed_loop<P: OcpProblem>(
             st.log.push([t, x[0], x[1], x[2], x[3], u, fnorm]);
         }
         st.max_abs_u = st.max_abs_u.max(u.abs());
-        if t < swing_end {
+        if t < 0.02 {
+            st.max_f_start = st.max_f_start.max(fnorm);
+        } else if t < swing_end {
             st.max_f_swing = st.max_f_swing.max(fnorm);
         } else {
             st.max_f_after = st.max_f_after.max(fnorm);
         }
         if !fnorm.is_finite() {
             st.max_f_swing = f64::NAN;
+            st.max_f_after = f64::NAN;
         }
         dynamics(&x, &[u], &mut dx);
         for i in 0..4 {

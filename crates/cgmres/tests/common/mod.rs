@@ -1,4 +1,4 @@
-#![allow(dead_code)]
+#![allow(dead_code, clippy::needless_range_loop)]
 pub mod cartpole;
 
 use cgmres::{OcpProblem, Real};
@@ -32,7 +32,9 @@ impl OcpProblem for Nonlinear {
         dx[2] = u[1] - x[2] * x[2] * 0.3 + u[0] * u[1] * 0.2;
     }
     fn stage_cost<S: Real>(&self, t: S, x: &[S], u: &[S]) -> S {
-        x[0] * x[0] + x[1] * x[1] * x[0] * x[0] * 0.5 + x[2] * x[2] * 0.3
+        x[0] * x[0]
+            + x[1] * x[1] * x[0] * x[0] * 0.5
+            + x[2] * x[2] * 0.3
             + u[0] * u[0]
             + u[1] * u[1] * 0.5
             + t.sin() * u[0] * 0.1
