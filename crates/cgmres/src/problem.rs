@@ -101,3 +101,31 @@ pub trait OcpProblem {
         false
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::Real;
+    use num_dual::{Dual64, DualSVec64};
+
+    fn generic_square_plus_sin<S: Real>(x: S) -> S {
+        x * x + x.sin() * 2.0 + S::from(1.0)
+    }
+
+    #[test]
+    fn f64_and_dual_numbers_are_real_scalars() {
+        assert_eq!(generic_square_plus_sin(0.0f64), 1.0);
+        let d = generic_square_plus_sin(Dual64::from(0.5).derivative());
+        let expected = 2.0 * 0.5 + 2.0 * 0.5f64.cos();
+        assert!(
+            (d.eps - expected).abs() < 1e-15,
+            "Dual64 derivative {} vs {expected}",
+            d.eps
+        );
+        let v = generic_square_plus_sin(DualSVec64::<3>::from_re(0.5).derivative(1));
+        let g = v.eps.unwrap_generic(nalgebra::Const::<3>, nalgebra::U1);
+        assert!(
+            (g[1] - expected).abs() < 1e-15 && g[0] == 0.0 && g[2] == 0.0,
+            "{g:?}"
+        );
+    }
+}
