@@ -12,6 +12,8 @@ pub(crate) struct GmresOutcome {
     pub residual: f64,
     /// Stopped early because the deadline passed.
     pub budget_hit: bool,
+    /// `apply` was called on the initial guess first (it was non-zero).
+    pub applied_initial_guess: bool,
 }
 
 #[derive(Clone, Debug)]
@@ -67,7 +69,8 @@ impl Gmres {
         debug_assert_eq!(x.len(), n);
         let bnorm = norm(b);
         // r0 = b − A x0
-        if x.iter().any(|&v| v != 0.0) {
+        let applied_initial_guess = x.iter().any(|&v| v != 0.0);
+        if applied_initial_guess {
             apply(x, &mut self.w);
             for (r, (&bi, &ai)) in self.basis[..n].iter_mut().zip(b.iter().zip(&self.w)) {
                 *r = bi - ai;
@@ -82,6 +85,7 @@ impl Gmres {
                 iterations: 0,
                 residual: beta / scale,
                 budget_hit: false,
+                applied_initial_guess,
             };
         }
         for v in &mut self.basis[..n] {
@@ -159,7 +163,13 @@ impl Gmres {
             iterations: k,
             residual: res / scale,
             budget_hit,
+            applied_initial_guess,
         }
+    }
+
+    /// Coefficients `y` of the last solution, `x = x0 + Σ_j y_j v_j` (one per iteration).
+    pub(crate) fn coefficients(&self, iterations: usize) -> &[f64] {
+        &self.y[..iterations]
     }
 }
 

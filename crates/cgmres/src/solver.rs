@@ -66,6 +66,10 @@ pub struct Cgmres<P> {
     xdot: Vec<f64>,
     gm: Gmres,
     last_residual_norm: f64,
+    // multiple shooting: (X', Λ') of each GMRES product, of W = 0, and their combination
+    traj: Vec<f64>,
+    traj_base: Vec<f64>,
+    traj_acc: Vec<f64>,
 }
 
 fn check_finite(what: &'static str, v: &[f64]) -> Result<(), CgmresError> {
@@ -129,6 +133,7 @@ impl<P: OcpProblem> Cgmres<P> {
         }
         let n = settings.n_steps;
         let k_max = settings.k_max;
+        let settings_ms = settings.shooting == Shooting::Multiple;
         let core = Core::new(problem, settings, bounds);
         let nz = core.nz;
         let dim = n * nz;
@@ -153,6 +158,13 @@ impl<P: OcpProblem> Cgmres<P> {
             xdot: vec![0.0; nx],
             gm: Gmres::new(dim, k_max),
             last_residual_norm: f64::NAN,
+            traj: if settings_ms {
+                vec![0.0; (k_max + 1) * 2 * n * nx]
+            } else {
+                Vec::new()
+            },
+            traj_base: vec![0.0; 2 * n * nx],
+            traj_acc: vec![0.0; 2 * n * nx],
         };
         s.reset();
         Ok(s)
@@ -552,7 +564,13 @@ impl<P: OcpProblem> Cgmres<P> {
         for ((b, &f0), &f1) in self.b.iter_mut().zip(&self.f0).zip(&self.f1) {
             *b = -zeta * f0 - (f1 - f0) / h;
         }
-        let (u, u_pert, x0p, xs_w, ls_w, fw, f1) = (
+        let m = self.xs_ms.len();
+        if multiple {
+            // X'(0), Λ'(0) of the condensed sweep at W = 0.
+            self.traj_base[..m].copy_from_slice(&self.xs_w[nx..]);
+            self.traj_base[m..].copy_from_slice(&self.ls_w[nx..]);
+        }
+        let (u, u_pert, x0p, xs_w, ls_w, fw, f1, traj) = (
             &self.u,
             &mut self.u_pert,
             &self.x0p,
@@ -560,7 +578,9 @@ impl<P: OcpProblem> Cgmres<P> {
             &mut self.ls_w,
             &mut self.fw,
             &self.f1,
+            &mut self.traj,
         );
+        let mut calls = 0;
         let out = self.gm.solve(
             |v, out| {
                 for ((a, &b), &c) in u_pert.iter_mut().zip(u).zip(v) {
@@ -570,6 +590,13 @@ impl<P: OcpProblem> Cgmres<P> {
                 for ((o, &a), &b) in out.iter_mut().zip(fw.iter()).zip(f1) {
                     *o = (a - b) / h;
                 }
+                if multiple {
+                    // Keep X'(v), Λ'(v) of every product for the state/costate rates.
+                    let slot = &mut traj[calls * 2 * m..(calls + 1) * 2 * m];
+                    slot[..m].copy_from_slice(&xs_w[nx..]);
+                    slot[m..].copy_from_slice(&ls_w[nx..]);
+                }
+                calls += 1;
             },
             &self.b,
             &mut self.udot,
@@ -583,30 +610,36 @@ impl<P: OcpProblem> Cgmres<P> {
             });
         }
         if multiple {
-            // Ẋ = (X'(U̇) − X)/h, Λ̇ likewise, from one more condensed sweep.
-            for ((a, &b), &c) in self.u_pert.iter_mut().zip(&self.u).zip(&self.udot) {
-                *a = b + h * c;
+            // U̇ = U̇₀ + Σ y_j v_j and W ↦ X'(W) − X'(0) is linear (to the order of the forward
+            // differences), so X'(U̇) = X'(0) + [X'(U̇₀) − X'(0)] + Σ y_j [X'(v_j) − X'(0)];
+            // then Ẋ = (X'(U̇) − X)/h, Λ̇ likewise — no extra sweep.
+            let y = self.gm.coefficients(out.iterations);
+            let first = usize::from(out.applied_initial_guess);
+            let base = &self.traj_base;
+            let acc = &mut self.traj_acc;
+            acc.copy_from_slice(base);
+            if out.applied_initial_guess {
+                for ((a, &t), &b) in acc.iter_mut().zip(&self.traj[..2 * m]).zip(base) {
+                    *a += t - b;
+                }
             }
-            self.core.sweep(
-                &self.u_pert,
-                &self.x0p,
-                tp,
-                Some((&self.fx, &self.fl)),
-                &mut self.xs_w,
-                &mut self.ls_w,
-                &mut self.fw,
-            );
-            if !(all_finite(&self.xs_w) && all_finite(&self.ls_w)) {
+            for (j, &yj) in y.iter().enumerate() {
+                let slot = &self.traj[(first + j) * 2 * m..(first + j + 1) * 2 * m];
+                for ((a, &t), &b) in acc.iter_mut().zip(slot).zip(base) {
+                    *a += yj * (t - b);
+                }
+            }
+            if !all_finite(acc) {
                 self.udot.iter_mut().for_each(|v| *v = 0.0);
                 return Err(CgmresError::NonFiniteStep {
                     gmres_residual: out.residual,
                 });
             }
             let k = dts / h;
-            for (x, &xw) in self.xs_ms.iter_mut().zip(&self.xs_w[nx..]) {
+            for (x, &xw) in self.xs_ms.iter_mut().zip(&acc[..m]) {
                 *x += (xw - *x) * k;
             }
-            for (l, &lw) in self.ls_ms.iter_mut().zip(&self.ls_w[nx..]) {
+            for (l, &lw) in self.ls_ms.iter_mut().zip(&acc[m..]) {
                 *l += (lw - *l) * k;
             }
         }

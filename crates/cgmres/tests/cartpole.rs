@@ -82,8 +82,8 @@ fn swing_up(shooting: Shooting, k_max: usize) {
         st.max_abs_u
     );
     assert!(
-        st.max_f_after < 0.1,
-        "‖F‖ after the swing = {}, expected < 0.1",
+        st.max_f_after < 1e-4,
+        "‖F‖ after the swing = {}, expected < 1e-4",
         st.max_f_after
     );
 }
@@ -118,6 +118,35 @@ fn cartpole_swings_up_single_shooting_kmax5() {
     );
     assert!(
         st.max_f_after < 20.0,
+        "‖F‖ after the swing = {}",
+        st.max_f_after
+    );
+}
+
+/// Multiple shooting at the benchmark's k_max = 5: swings up, ‖F‖ tiny after the swing, but the
+/// bound is overshot by about 0.5 % during the swing (15.08 with these derivatives).
+#[test]
+fn cartpole_swings_up_multiple_shooting_kmax5() {
+    let mut s = Cgmres::new(CartPoleHand, settings(Shooting::Multiple, 5, 100)).unwrap();
+    s.initialise(0.0, &[0.0; 4], None).unwrap();
+    let st = run_closed_loop(&mut s, 4.0, 3.0, false);
+    eprintln!(
+        "Multiple k_max=5: upright from {:.3} s, max|u| = {:.5}, max‖F‖ swing {:.3e}, after 3 s {:.3e}",
+        st.upright_from, st.max_abs_u, st.max_f_swing, st.max_f_after
+    );
+    assert_eq!(st.errors, 0, "solver errors: {:?}", st.first_error);
+    assert!(
+        st.upright_from < 3.0,
+        "expected upright before 3 s, got {}",
+        st.upright_from
+    );
+    assert!(
+        st.max_abs_u < 15.2,
+        "max |u| = {}, expected < 15.2",
+        st.max_abs_u
+    );
+    assert!(
+        st.max_f_after < 1e-4,
         "‖F‖ after the swing = {}",
         st.max_f_after
     );
