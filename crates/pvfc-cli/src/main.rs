@@ -3,6 +3,7 @@
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
+use pvfc::rhc::RhcController;
 use pvfc::scenario::{Scenario, EMBEDDED};
 use pvfc::sim::{simulate, Controller, PassivityController, RunResult};
 use std::path::{Path, PathBuf};
@@ -40,10 +41,56 @@ enum ScenarioCommand {
     },
 }
 
-#[derive(Clone, Copy, ValueEnum)]
+#[derive(Clone, Copy, PartialEq, ValueEnum)]
 enum ControllerKind {
+    /// Stabilizing receding horizon control (SPEC §8), solved by C/GMRES.
+    Rhc,
     /// The passivity-based visual feedback law (20).
     Passivity,
+}
+
+/// Overrides of the scenario's receding-horizon settings.
+#[derive(clap::Args, Clone, Default)]
+struct RhcArgs {
+    /// Horizon T (s).
+    #[arg(long)]
+    horizon: Option<f64>,
+    /// Discretization steps N.
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Terminal weight ρ of F = ρV.
+    #[arg(long)]
+    rho: Option<f64>,
+    /// GMRES iterations per update.
+    #[arg(long)]
+    kmax: Option<usize>,
+    /// Continuation gain ζ (default 1/Δt).
+    #[arg(long)]
+    zeta: Option<f64>,
+    /// Do not fall back to the CLF law when an update overruns its period (misses are still
+    /// counted). Use for offline studies on a loaded machine.
+    #[arg(long)]
+    no_deadline_fallback: bool,
+}
+
+impl RhcArgs {
+    fn apply(&self, s: &mut Scenario) {
+        if let Some(v) = self.horizon {
+            s.rhc.horizon = v;
+        }
+        if let Some(v) = self.steps {
+            s.rhc.steps = v;
+        }
+        if let Some(v) = self.rho {
+            s.weights.rho = v;
+        }
+        if let Some(v) = self.kmax {
+            s.rhc.kmax = v;
+        }
+        if let Some(v) = self.zeta {
+            s.rhc.zeta = Some(v);
+        }
+    }
 }
 
 #[derive(clap::Args)]
@@ -52,8 +99,10 @@ struct SimulateArgs {
     #[arg(long, default_value = "paper-sim")]
     scenario: String,
     /// Controller.
-    #[arg(long, value_enum, default_value = "passivity")]
+    #[arg(long, value_enum, default_value = "rhc")]
     controller: ControllerKind,
+    #[command(flatten)]
+    rhc: RhcArgs,
     /// Override the scenario's duration (s).
     #[arg(long)]
     duration: Option<f64>,
@@ -95,8 +144,9 @@ fn run() -> Result<()> {
     }
 }
 
-fn load_scenario(name: &str, duration: Option<f64>) -> Result<Scenario> {
+fn load_scenario(name: &str, duration: Option<f64>, rhc: &RhcArgs) -> Result<Scenario> {
     let mut s = Scenario::load(name).with_context(|| format!("loading scenario `{name}`"))?;
+    rhc.apply(&mut s);
     if let Some(d) = duration {
         if !(d.is_finite() && d > 0.0) {
             bail!("--duration must be positive, got {d}");
@@ -136,7 +186,7 @@ fn run_with_progress(scenario: &Scenario, controller: &mut dyn Controller) -> Re
 }
 
 fn simulate_command(args: &SimulateArgs) -> Result<()> {
-    let scenario = load_scenario(&args.scenario, args.duration)?;
+    let scenario = load_scenario(&args.scenario, args.duration, &args.rhc)?;
     let world = scenario.world()?;
     if !world.clf_violations.is_empty() {
         eprintln!("warning: Lemma 2's condition ρ² ≥ 4 Q_ii R_ii fails (stability of the receding-horizon law is not guaranteed):");
@@ -153,6 +203,10 @@ fn simulate_command(args: &SimulateArgs) -> Result<()> {
     }
     let mut controller: Box<dyn Controller> = match args.controller {
         ControllerKind::Passivity => Box::new(PassivityController::new(scenario.passivity.clone())),
+        ControllerKind::Rhc => Box::new(RhcController::from_scenario(
+            &scenario,
+            !args.rhc.no_deadline_fallback,
+        )?),
     };
     let result = run_with_progress(&scenario, controller.as_mut())?;
     write_outputs(

@@ -162,7 +162,7 @@ impl Planar2 {
     }
 
     /// The inertia constants `(α, β, δ)`: `M11 = α + 2β cos q2`, `M12 = δ + β cos q2`, `M22 = δ`.
-    fn inertia_constants(&self) -> (f64, f64, f64) {
+    pub fn inertia_constants(&self) -> (f64, f64, f64) {
         let alpha = self.m1 * self.lc1 * self.lc1
             + self.i1
             + self.m2 * (self.l1 * self.l1 + self.lc2 * self.lc2)

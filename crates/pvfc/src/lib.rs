@@ -10,6 +10,7 @@
 //! | [`error_system`] | §6–8 | error state, energy (19), stage cost (23), CLF condition (27) |
 //! | [`passivity`] | §7 | passivity-based law (20) |
 //! | [`torque`] | §6 | torque law (16), joint velocity reference |
+//! | [`rhc`] | §8 | the optimal control problem and the C/GMRES receding-horizon controller |
 //! | [`scenario`] | §9 | TOML scenarios |
 //! | [`sim`] | §9 | multi-rate closed-loop simulator |
 //! | [`output`], [`plot`] | — | CSV, JSON summary, figures |
@@ -23,6 +24,8 @@ pub mod observer;
 pub mod output;
 pub mod passivity;
 pub mod plot;
+pub mod rhc;
+pub mod rhc_planar2;
 pub mod scalar;
 pub mod scenario;
 pub mod se3;

@@ -2,15 +2,10 @@
 //!
 //! Every formula of the model is written once, generically over [`Real`], so that `f64`
 //! and forward-mode dual numbers (`num_dual::Dual64`, `DualSVec64<K>`, …) run the same code
-//! and derivatives come out exact.
+//! and derivatives come out exact. It is the solver crate's scalar bound, so a model written
+//! here is directly an [`cgmres::OcpProblem`].
 
-use nalgebra::RealField;
-use num_dual::DualNum;
-
-/// A real scalar usable by the model: `f64` or a num-dual number over `f64`.
-pub trait Real: DualNum<Primitive = f64> + RealField + Copy {}
-
-impl<T: DualNum<Primitive = f64> + RealField + Copy> Real for T {}
+pub use cgmres::Real;
 
 /// Lifts an `f64` constant into the scalar type.
 #[inline(always)]

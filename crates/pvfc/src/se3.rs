@@ -286,6 +286,70 @@ pub fn orthonormalize<S: Real>(r: &Matrix3<S>) -> Matrix3<S> {
     Matrix3::from_columns(&[x, y, z])
 }
 
+/// Unit quaternions `[w, x, y, z]`, the singularity-free rotation state of the receding-horizon
+/// prediction (SPEC §8.3).
+pub mod quat {
+    use super::*;
+
+    /// Hamilton product `a ⊗ b`.
+    pub fn mul<S: Real>(a: &[S; 4], b: &[S; 4]) -> [S; 4] {
+        [
+            a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+            a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+            a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+            a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+        ]
+    }
+
+    /// `exp` of a rotation vector `ω`: `[cos(θ/2), sin(θ/2) ω/θ]`, Taylor branch near 0.
+    pub fn exp<S: Real>(w: &Vector3<S>) -> [S; 4] {
+        let t2 = w.dot(w);
+        let (cw, sw) = if re(t2) < TAYLOR_THETA_SQ {
+            // cos(θ/2) = 1 − θ²/8 + θ⁴/384, sin(θ/2)/θ = 1/2 − θ²/48 + θ⁴/3840.
+            (
+                S::one() - t2 / c::<S>(8.0) + t2 * t2 / c::<S>(384.0),
+                c::<S>(0.5) - t2 / c::<S>(48.0) + t2 * t2 / c::<S>(3840.0),
+            )
+        } else {
+            let th = t2.sqrt();
+            let half = th * c::<S>(0.5);
+            (half.cos(), half.sin() / th)
+        };
+        [cw, w[0] * sw, w[1] * sw, w[2] * sw]
+    }
+
+    /// Rotation matrix of a quaternion, normalised first so the result is a rotation (and the
+    /// cost is blind to the quaternion's norm).
+    pub fn to_rotation<S: Real>(q: &[S; 4]) -> Matrix3<S> {
+        let n2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
+        let s = c::<S>(2.0) / n2;
+        let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
+        let one = S::one();
+        Matrix3::new(
+            one - s * (y * y + z * z),
+            s * (x * y - w * z),
+            s * (x * z + w * y),
+            s * (x * y + w * z),
+            one - s * (x * x + z * z),
+            s * (y * z - w * x),
+            s * (x * z - w * y),
+            s * (y * z + w * x),
+            one - s * (x * x + y * y),
+        )
+    }
+
+    /// The unit quaternion of a rotation matrix (with `w ≥ 0`).
+    pub fn from_rotation(r: &Matrix3<f64>) -> [f64; 4] {
+        let uq = nalgebra::UnitQuaternion::from_matrix(r);
+        let (w, v) = (uq.w, uq.imag());
+        if w < 0.0 {
+            [-w, -v[0], -v[1], -v[2]]
+        } else {
+            [w, v[0], v[1], v[2]]
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -448,6 +512,17 @@ mod tests {
             prop_assert!(phi(&r) <= er.dot(&er) + 1e-15);
             prop_assert!((phi(&r) - (1.0 - w.norm().cos())).abs() < 1e-12);
             prop_assert!((er.norm() - w.norm().sin()).abs() < 1e-12);
+        }
+
+        #[test]
+        fn quaternion_matches_rotation_matrix(w in rotvec(3.0), v in rotvec(3.0)) {
+            let qa = quat::exp(&w);
+            let qb = quat::exp(&v);
+            prop_assert!((quat::to_rotation(&qa) - so3_exp(&w)).norm() < 1e-12);
+            let prod = quat::to_rotation(&quat::mul(&qa, &qb));
+            prop_assert!((prod - so3_exp(&w) * so3_exp(&v)).norm() < 1e-12);
+            let back = quat::to_rotation(&quat::from_rotation(&so3_exp(&w)));
+            prop_assert!((back - so3_exp(&w)).norm() < 1e-12);
         }
 
         #[test]

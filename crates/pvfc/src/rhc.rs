@@ -1,0 +1,649 @@
+//! Stabilizing receding horizon control (SPEC §8): the finite-horizon optimal control problem
+//! of the visual motion robot error system, and the controller that solves it in real time
+//! with C/GMRES.
+//!
+//! State (`n_x = 2n + 14`): `[q (n); ξ (n); p_ec (3); quat_ec (4); p_ee (3); quat_ee (4)]`,
+//! rotations as unit quaternions `[w, x, y, z]` (no singularity for |θ| ≤ π/2, or anywhere).
+//! Input (`n_u = n + 12`): `u = [u_ξ; u_c; u_e]`, ordered like R.
+
+use crate::arm::{jacobian_pinv_apply, solve_spd, Manipulator};
+use crate::error::Error;
+use crate::error_system::{adjoint_inv_transpose_apply, CostWeights};
+use crate::passivity::PassivityGains;
+use crate::rhc_planar2::Planar2Problem;
+use crate::scalar::{c, Real};
+use crate::scenario::Arm;
+use crate::se3::{adjoint_apply, adjoint_inv_apply, phi, quat, rotation_error, Pose};
+use crate::sim::{Command, ControlContext, Controller, JointInput};
+use cgmres::{Cgmres, CgmresError, Horizon, OcpProblem, Settings, Shooting};
+use nalgebra::{DVector, Vector3, Vector6};
+
+/// The optimal control problem of SPEC §8.1 with the prediction model of §8.3.
+#[derive(Clone, Debug)]
+pub struct VisualServoOcp {
+    arm: Arm,
+    n: usize,
+    g_d: Pose<f64>,
+    weights: CostWeights,
+    /// Fixed-size model of the planar arm (same equations, no allocation).
+    planar2: Option<Planar2Problem>,
+    /// Use the hand-written reverse-mode gradient of `planar2` (checked against AD).
+    hand_gradient: bool,
+}
+
+/// The model's rates at one state and input.
+struct Rates<S: Real> {
+    dq: DVector<S>,
+    dxi: DVector<S>,
+    /// Body velocity of g_ec.
+    v_ec: Vector6<S>,
+    /// Body velocity of g_ee.
+    v_ee: Vector6<S>,
+}
+
+/// A view of the state vector.
+struct StateView<S: Real> {
+    q: DVector<S>,
+    xi: DVector<S>,
+    p_ec: Vector3<S>,
+    q_ec: [S; 4],
+    p_ee: Vector3<S>,
+    q_ee: [S; 4],
+}
+
+impl VisualServoOcp {
+    /// The problem for this arm, reference `g_d` and weights (R has n + 12 entries).
+    pub fn new(arm: Arm, g_d: Pose<f64>, weights: CostWeights) -> Result<Self, Error> {
+        let n = arm.dof();
+        weights.validate(n, "weights")?;
+        let planar2 = match &arm {
+            Arm::Planar2(a) => Some(Planar2Problem::new(a, &g_d, &weights)),
+        };
+        Ok(Self {
+            arm,
+            n,
+            g_d,
+            weights,
+            hand_gradient: planar2.is_some(),
+            planar2,
+        })
+    }
+
+    /// Uses forward-mode AD for every derivative (the reference path; slow).
+    pub fn with_automatic_derivatives(mut self) -> Self {
+        self.hand_gradient = false;
+        self
+    }
+
+    /// Uses the general model (dynamic sizes, any arm) even for the planar arm: the
+    /// reference the specialised model is tested against.
+    pub fn without_specialisation(mut self) -> Self {
+        self.planar2 = None;
+        self.hand_gradient = false;
+        self
+    }
+
+    /// Number of joints n.
+    pub fn joints(&self) -> usize {
+        self.n
+    }
+
+    /// The cost weights.
+    pub fn weights(&self) -> &CostWeights {
+        &self.weights
+    }
+
+    /// Packs `(q, ξ, g_ec, g_ee)` into the state vector.
+    pub fn pack_state(
+        &self,
+        q: &DVector<f64>,
+        xi: &DVector<f64>,
+        g_ec: &Pose<f64>,
+        g_ee: &Pose<f64>,
+    ) -> Vec<f64> {
+        let mut x = Vec::with_capacity(2 * self.n + 14);
+        x.extend(q.iter());
+        x.extend(xi.iter());
+        x.extend(g_ec.p.iter());
+        x.extend(quat::from_rotation(&g_ec.r));
+        x.extend(g_ee.p.iter());
+        x.extend(quat::from_rotation(&g_ee.r));
+        x
+    }
+
+    /// Unpacks a state vector into `(q, ξ, g_ec, g_ee)`.
+    pub fn unpack_state(&self, x: &[f64]) -> (DVector<f64>, DVector<f64>, Pose<f64>, Pose<f64>) {
+        let v = self.view(x);
+        (
+            v.q,
+            v.xi,
+            Pose::new(v.p_ec, quat::to_rotation(&v.q_ec)),
+            Pose::new(v.p_ee, quat::to_rotation(&v.q_ee)),
+        )
+    }
+
+    fn view<S: Real>(&self, x: &[S]) -> StateView<S> {
+        let n = self.n;
+        let o = 2 * n;
+        StateView {
+            q: DVector::from_column_slice(&x[..n]),
+            xi: DVector::from_column_slice(&x[n..o]),
+            p_ec: Vector3::new(x[o], x[o + 1], x[o + 2]),
+            q_ec: [x[o + 3], x[o + 4], x[o + 5], x[o + 6]],
+            p_ee: Vector3::new(x[o + 7], x[o + 8], x[o + 9]),
+            q_ee: [x[o + 10], x[o + 11], x[o + 12], x[o + 13]],
+        }
+    }
+
+    /// SPEC §8.3 prediction model with w = 0:
+    /// `q̇ = ξ + J_b† Ad(g_d) u_c`, `ξ̇ = M⁻¹(−C(q, q̇)ξ + J_bᵀ Ad(g_d⁻¹)ᵀ e_c + u_ξ)`,
+    /// `V_ec = −Ad(g_ec⁻¹) Ad(g_d⁻¹) J_b q̇`, `V_ee = −Ad(g_ee⁻¹) u_e`.
+    /// `None` where `J_b` or `M` is singular.
+    fn rates<S: Real>(&self, v: &StateView<S>, u: &[S]) -> Option<Rates<S>> {
+        let n = self.n;
+        let g_d: Pose<S> = self.g_d.lift();
+        let u_xi = DVector::from_column_slice(&u[..n]);
+        let u_c = Vector6::from_column_slice(&u[n..n + 6]);
+        let u_e = Vector6::from_column_slice(&u[n + 6..n + 12]);
+        let r_ec = quat::to_rotation(&v.q_ec);
+        let r_ee = quat::to_rotation(&v.q_ee);
+        let g_ec = Pose::new(v.p_ec, r_ec);
+        let g_ee = Pose::new(v.p_ee, r_ee);
+        let jb = self.arm.body_jacobian(&v.q);
+        let dq = &v.xi + jacobian_pinv_apply(&jb, &adjoint_apply(&g_d, &u_c))?;
+        let er = rotation_error(&r_ec);
+        let e_c = Vector6::new(v.p_ec[0], v.p_ec[1], v.p_ec[2], er[0], er[1], er[2]);
+        let rhs = -(self.arm.coriolis_matrix(&v.q, &dq) * &v.xi)
+            + jb.transpose() * adjoint_inv_transpose_apply(&g_d, &e_c)
+            + u_xi;
+        let dxi = solve_spd(self.arm.mass_matrix(&v.q), rhs)?;
+        let hand = Vector6::from_iterator((&jb * &dq).iter().copied());
+        let v_ec = -adjoint_inv_apply(&g_ec, &adjoint_inv_apply(&g_d, &hand));
+        let v_ee = -adjoint_inv_apply(&g_ee, &u_e);
+        Some(Rates {
+            dq,
+            dxi,
+            v_ec,
+            v_ee,
+        })
+    }
+
+    fn write_nan<S: Real>(out: &mut [S]) {
+        out.iter_mut().for_each(|o| *o = c::<S>(f64::NAN));
+    }
+}
+
+/// `quat ⊗ [0, ω/2]`: the quaternion rate for body angular velocity ω.
+fn quat_rate<S: Real>(q: &[S; 4], w: &Vector3<S>) -> [S; 4] {
+    let half = c::<S>(0.5);
+    let p = quat::mul(q, &[S::zero(), w[0] * half, w[1] * half, w[2] * half]);
+    [p[0], p[1], p[2], p[3]]
+}
+
+impl OcpProblem for VisualServoOcp {
+    fn state_dim(&self) -> usize {
+        2 * self.n + 14
+    }
+
+    fn input_dim(&self) -> usize {
+        self.n + 12
+    }
+
+    fn dynamics<S: Real>(&self, _t: S, x: &[S], u: &[S], dx: &mut [S]) {
+        if let Some(p) = &self.planar2 {
+            if !p.dynamics(x, u, dx) {
+                Self::write_nan(dx);
+            }
+            return;
+        }
+        let v = self.view(x);
+        let Some(r) = self.rates(&v, u) else {
+            return Self::write_nan(dx);
+        };
+        let n = self.n;
+        let o = 2 * n;
+        dx[..n].copy_from_slice(r.dq.as_slice());
+        dx[n..o].copy_from_slice(r.dxi.as_slice());
+        let pc = quat::to_rotation(&v.q_ec) * Vector3::new(r.v_ec[0], r.v_ec[1], r.v_ec[2]);
+        let qc = quat_rate(&v.q_ec, &Vector3::new(r.v_ec[3], r.v_ec[4], r.v_ec[5]));
+        let pe = quat::to_rotation(&v.q_ee) * Vector3::new(r.v_ee[0], r.v_ee[1], r.v_ee[2]);
+        let qe = quat_rate(&v.q_ee, &Vector3::new(r.v_ee[3], r.v_ee[4], r.v_ee[5]));
+        dx[o..o + 3].copy_from_slice(pc.as_slice());
+        dx[o + 3..o + 7].copy_from_slice(&qc);
+        dx[o + 7..o + 10].copy_from_slice(pe.as_slice());
+        dx[o + 10..o + 14].copy_from_slice(&qe);
+    }
+
+    /// SPEC §8.3: Euler on q, ξ and p; rotations on the group, `R ← R exp(ω̂ Δτ)`.
+    fn step<S: Real>(&self, _t: S, x: &[S], u: &[S], dt: S, x_next: &mut [S]) {
+        if let Some(p) = &self.planar2 {
+            if !p.step(x, u, dt, x_next) {
+                Self::write_nan(x_next);
+            }
+            return;
+        }
+        let v = self.view(x);
+        let Some(r) = self.rates(&v, u) else {
+            return Self::write_nan(x_next);
+        };
+        let n = self.n;
+        let o = 2 * n;
+        for i in 0..n {
+            x_next[i] = x[i] + r.dq[i] * dt;
+            x_next[n + i] = x[n + i] + r.dxi[i] * dt;
+        }
+        // Spatial form of p ← p + R v Δτ, R ← R exp(ω̂Δτ) (equal for unit quaternions):
+        // with (lin, ang) = −Ad(g)·V, p ← p − Δτ(lin + ang × p), Q ← exp(−Δτ ang) ⊗ Q.
+        for (po, qo, p, q, vel) in [
+            (o, o + 3, &v.p_ec, &v.q_ec, &r.v_ec),
+            (o + 7, o + 10, &v.p_ee, &v.q_ee, &r.v_ee),
+        ] {
+            let g = Pose::new(*p, quat::to_rotation(q));
+            let s = adjoint_apply(&g, vel);
+            let (lin, ang) = (
+                -Vector3::new(s[0], s[1], s[2]),
+                -Vector3::new(s[3], s[4], s[5]),
+            );
+            let pn = p - (lin + ang.cross(p)) * dt;
+            let qn = quat::mul(&quat::exp(&(-ang * dt)), q);
+            for k in 0..3 {
+                x_next[po + k] = pn[k];
+            }
+            x_next[qo..qo + 4].copy_from_slice(&qn);
+        }
+    }
+
+    /// Eq. (23): `l = q_ξ‖ξ‖² + q_pc‖p_ec‖² + q_Rc φ(R_ec) + q_pe‖p_ee‖² + q_Re φ(R_ee) + uᵀRu`.
+    fn stage_cost<S: Real>(&self, _t: S, x: &[S], u: &[S]) -> S {
+        if let Some(p) = &self.planar2 {
+            return p.stage_cost(x, u);
+        }
+        let w = &self.weights;
+        let v = self.view(x);
+        let mut l = v.xi.dot(&v.xi) * c::<S>(w.q_xi)
+            + v.p_ec.dot(&v.p_ec) * c::<S>(w.q_pc)
+            + phi(&quat::to_rotation(&v.q_ec)) * c::<S>(w.q_rc)
+            + v.p_ee.dot(&v.p_ee) * c::<S>(w.q_pe)
+            + phi(&quat::to_rotation(&v.q_ee)) * c::<S>(w.q_re);
+        for (ui, ri) in u.iter().zip(&w.r) {
+            l += *ui * *ui * c::<S>(*ri);
+        }
+        l
+    }
+
+    /// Eq. (24): `F = ρ V`, `V = ½ ξᵀ M(q) ξ + E(g_ec) + E(g_ee)` (19).
+    fn terminal_cost<S: Real>(&self, _t: S, x: &[S]) -> S {
+        if let Some(p) = &self.planar2 {
+            return p.terminal_cost(x);
+        }
+        let v = self.view(x);
+        let m = self.arm.mass_matrix(&v.q);
+        let half = c::<S>(0.5);
+        let e = v.xi.dot(&(m * &v.xi)) * half
+            + v.p_ec.dot(&v.p_ec) * half
+            + phi(&quat::to_rotation(&v.q_ec))
+            + v.p_ee.dot(&v.p_ee) * half
+            + phi(&quat::to_rotation(&v.q_ee));
+        e * c::<S>(self.weights.rho)
+    }
+
+    fn stage_gradient(
+        &self,
+        _t: f64,
+        x: &[f64],
+        u: &[f64],
+        dt: f64,
+        lambda_next: &[f64],
+        grad_x: &mut [f64],
+        grad_u: &mut [f64],
+    ) -> bool {
+        match (&self.planar2, self.hand_gradient) {
+            (Some(p), true) => p.stage_gradient(x, u, dt, lambda_next, grad_x, grad_u),
+            _ => false,
+        }
+    }
+
+    fn terminal_gradient(&self, _t: f64, x: &[f64], grad: &mut [f64]) -> bool {
+        match (&self.planar2, self.hand_gradient) {
+            (Some(p), true) => p.terminal_gradient(x, grad),
+            _ => false,
+        }
+    }
+}
+
+/// Settings of the receding-horizon controller.
+#[derive(Clone, Debug)]
+pub struct RhcSettings {
+    /// Horizon T (s).
+    pub horizon: f64,
+    /// Steps N.
+    pub steps: usize,
+    /// GMRES iterations per update.
+    pub kmax: usize,
+    /// Continuation gain ζ (default 1/Δt).
+    pub zeta: Option<f64>,
+    /// Update period Δt (s): the controller's deadline.
+    pub period: f64,
+    /// Apply the CLF fallback when an update overruns `period` (real-time behaviour). Off for
+    /// reproducible offline studies; misses are counted either way.
+    pub deadline_fallback: bool,
+    /// ‖F‖ above which the solution is considered diverged.
+    pub residual_limit: f64,
+}
+
+/// Solver statistics of a run, for `summary.json`.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct SolverStats {
+    /// C/GMRES updates (the initial solve excluded).
+    pub updates: usize,
+    /// Mean update wall time (µs).
+    pub mean_update_us: f64,
+    /// 99th percentile of the update wall time (µs).
+    pub p99_update_us: f64,
+    /// Largest update wall time (µs).
+    pub max_update_us: f64,
+    /// Largest ‖F‖ seen at an update.
+    pub max_residual: f64,
+    /// Updates where the CLF law was applied instead.
+    pub fallbacks: usize,
+    /// Updates that took longer than the update period.
+    pub deadline_misses: usize,
+    /// Newton iterations and time of the initial solve at t = 0.
+    pub initial_solve_iterations: usize,
+    /// Wall time of the initial solve (µs).
+    pub initial_solve_us: f64,
+}
+
+/// The receding-horizon controller `u_RH = u*(t)` (eq. 25).
+pub struct RhcController {
+    solver: Cgmres<VisualServoOcp>,
+    settings: RhcSettings,
+    clf_gains: PassivityGains,
+    initialised: bool,
+    update_times_us: Vec<f64>,
+    stats: SolverStats,
+    /// Log lines of fallbacks (time and cause).
+    pub log: Vec<String>,
+}
+
+impl RhcController {
+    /// A controller for this problem.
+    pub fn new(ocp: VisualServoOcp, settings: RhcSettings) -> Result<Self, Error> {
+        let n = ocp.joints();
+        let clf_gains = PassivityGains::from_clf(ocp.weights(), n);
+        let s = Settings {
+            horizon: Horizon::Fixed(settings.horizon),
+            n_steps: settings.steps,
+            sampling_period: settings.period,
+            zeta: settings.zeta,
+            fd_step: 1e-6,
+            k_max: settings.kmax,
+            time_budget: None,
+            divergence_threshold: settings.residual_limit,
+            shooting: Shooting::Single,
+        };
+        let solver = Cgmres::new(ocp, s).map_err(solver_error)?;
+        Ok(Self {
+            solver,
+            settings,
+            clf_gains,
+            initialised: false,
+            update_times_us: Vec::new(),
+            stats: SolverStats::default(),
+            log: Vec::new(),
+        })
+    }
+
+    /// The solver (for inspection: predicted states, U, U̇).
+    pub fn solver(&self) -> &Cgmres<VisualServoOcp> {
+        &self.solver
+    }
+
+    /// Statistics so far.
+    pub fn stats(&self) -> SolverStats {
+        let mut s = self.stats.clone();
+        let mut t = self.update_times_us.clone();
+        if !t.is_empty() {
+            t.sort_by(f64::total_cmp);
+            s.mean_update_us = t.iter().sum::<f64>() / t.len() as f64;
+            s.p99_update_us = t[((t.len() as f64 * 0.99).ceil() as usize).clamp(1, t.len()) - 1];
+            s.max_update_us = t[t.len() - 1];
+        }
+        s
+    }
+
+    /// The state handed to the solver (SPEC §8.3): `ξ = q̇ − J_b†(q) Ad(g_d) u_c` with the u_c
+    /// currently applied; `g_ec`, `g_ee` from the visual loop.
+    pub fn solver_state(&self, ctx: &ControlContext) -> Result<Vec<f64>, Error> {
+        let w = ctx.world;
+        let dq_d = crate::torque::reference_velocity(&w.arm, ctx.q, &w.g_d, &ctx.u_c_applied)?;
+        let xi = ctx.dq - dq_d;
+        Ok(self
+            .solver
+            .problem()
+            .pack_state(ctx.q, &xi, &ctx.g_ec, &ctx.g_ee))
+    }
+
+    /// Lemma 2's stabilizing law `u_k = −KNx`, `K = (ρ/2) R⁻¹`, at a solver state.
+    fn clf_input(&self, x: &[f64]) -> Vec<f64> {
+        let (_, xi, g_ec, g_ee) = self.solver.problem().unpack_state(x);
+        let u = self.clf_gains.input(
+            &xi,
+            &crate::se3::error_vector(&g_ec),
+            &crate::se3::error_vector(&g_ee),
+        );
+        u.vector().iter().copied().collect()
+    }
+
+    fn fallback(&mut self, t: f64, x: &[f64], cause: String) -> Result<Vec<f64>, Error> {
+        self.stats.fallbacks += 1;
+        self.log.push(format!(
+            "t = {t:.4} s: {cause}; applied the CLF law K = (ρ/2)R⁻¹ and re-initialised the solver"
+        ));
+        let u = self.clf_input(x);
+        let steps = self.settings.steps;
+        let guess: Vec<f64> = (0..steps).flat_map(|_| u.iter().copied()).collect();
+        self.solver.set_solution(&guess).map_err(solver_error)?;
+        Ok(u)
+    }
+}
+
+impl RhcController {
+    /// The controller a scenario describes (its `[rhc]` section and `[weights]`), with the
+    /// update period = `timing.control_period`.
+    pub fn from_scenario(
+        scenario: &crate::scenario::Scenario,
+        deadline_fallback: bool,
+    ) -> Result<Self, Error> {
+        let world = scenario.world()?;
+        let ocp = VisualServoOcp::new(world.arm, world.g_d, scenario.weights.clone())?;
+        Self::new(
+            ocp,
+            RhcSettings {
+                horizon: scenario.rhc.horizon,
+                steps: scenario.rhc.steps,
+                kmax: scenario.rhc.kmax,
+                zeta: scenario.rhc.zeta,
+                period: scenario.timing.control_period,
+                deadline_fallback,
+                residual_limit: 1e6,
+            },
+        )
+    }
+}
+
+fn solver_error(e: CgmresError) -> Error {
+    Error::Solver(e.to_string())
+}
+
+impl Controller for RhcController {
+    fn name(&self) -> &str {
+        "rhc"
+    }
+
+    fn update(&mut self, ctx: &ControlContext) -> Result<Command, Error> {
+        let x = self.solver_state(ctx)?;
+        let n = self.solver.problem().joints();
+        let nu = n + 12;
+        let (u, residual, us) = if !self.initialised {
+            // Cold start: the CLF law as the guess, then Newton-GMRES to convergence.
+            let started = std::time::Instant::now();
+            let u0 = self.clf_input(&x);
+            let guess: Vec<f64> = (0..self.settings.steps)
+                .flat_map(|_| u0.iter().copied())
+                .collect();
+            self.solver.set_solution(&guess).map_err(solver_error)?;
+            let rep = self
+                .solver
+                .solve_to_convergence(ctx.t, &x, 1e-10, 50)
+                .map_err(solver_error)?;
+            self.initialised = true;
+            self.stats.initial_solve_iterations = rep.iterations;
+            self.stats.initial_solve_us = started.elapsed().as_secs_f64() * 1e6;
+            (
+                self.solver.optimal_input()[..nu].to_vec(),
+                rep.residual_norm,
+                self.stats.initial_solve_us,
+            )
+        } else {
+            let res = self.solver.update(ctx.t, &x);
+            match res {
+                Ok(rep) => {
+                    let us = rep.elapsed.as_secs_f64() * 1e6;
+                    self.update_times_us.push(us);
+                    self.stats.updates += 1;
+                    self.stats.max_residual = self.stats.max_residual.max(rep.residual_norm);
+                    let missed = us > self.settings.period * 1e6;
+                    if missed {
+                        self.stats.deadline_misses += 1;
+                    }
+                    if missed && self.settings.deadline_fallback {
+                        let u =
+                            self.fallback(ctx.t, &x, format!("update took {us:.0} µs > period"))?;
+                        (u, rep.residual_norm, us)
+                    } else {
+                        (
+                            self.solver.optimal_input()[..nu].to_vec(),
+                            rep.residual_norm,
+                            us,
+                        )
+                    }
+                }
+                Err(e) => {
+                    self.stats.updates += 1;
+                    let u = self.fallback(ctx.t, &x, format!("solver: {e}"))?;
+                    (u, f64::NAN, f64::NAN)
+                }
+            }
+        };
+        let rate = self.solver.solution_rate();
+        let u_c_rate = if rate.len() >= nu {
+            Vector6::from_column_slice(&rate[n..n + 6])
+        } else {
+            Vector6::zeros()
+        };
+        Ok(Command {
+            u_xi: JointInput::Hold(DVector::from_column_slice(&u[..n])),
+            u_c: Vector6::from_column_slice(&u[n..n + 6]),
+            u_c_rate,
+            u_e: Vector6::from_column_slice(&u[n + 6..n + 12]),
+            residual: Some(residual),
+            update_us: Some(us),
+        })
+    }
+
+    fn summary(&self) -> serde_json::Map<String, serde_json::Value> {
+        let mut m = serde_json::Map::new();
+        m.insert(
+            "solver".into(),
+            serde_json::to_value(self.stats()).unwrap_or_default(),
+        );
+        m.insert(
+            "rhc".into(),
+            serde_json::json!({
+                "horizon": self.settings.horizon,
+                "steps": self.settings.steps,
+                "kmax": self.settings.kmax,
+                "zeta": self.settings.zeta.unwrap_or(1.0 / self.settings.period),
+                "deadline_fallback": self.settings.deadline_fallback,
+            }),
+        );
+        if !self.log.is_empty() {
+            m.insert(
+                "fallback_log".into(),
+                serde_json::json!(self.log.iter().take(50).collect::<Vec<_>>()),
+            );
+        }
+        m
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Scenario;
+
+    fn ocp() -> (VisualServoOcp, Vec<f64>) {
+        let s = Scenario::load("paper-sim").expect("valid");
+        let w = s.world().expect("valid");
+        let ocp = VisualServoOcp::new(w.arm.clone(), w.g_d, s.weights.clone()).expect("valid");
+        let g_ec = w.g_d.inverse() * w.arm.forward_kinematics(&w.q0).inverse() * w.g_wo0;
+        let g_ee = Pose::from_rotvec(
+            Vector3::new(0.0, -0.004, 0.0),
+            Vector3::new(0.0, 0.0, -0.015),
+        );
+        let x = ocp.pack_state(&w.q0, &DVector::from_row_slice(&[0.1, -0.2]), &g_ec, &g_ee);
+        (ocp, x)
+    }
+
+    #[test]
+    fn state_round_trips() {
+        let (ocp, x) = ocp();
+        let (q, xi, g_ec, g_ee) = ocp.unpack_state(&x);
+        let back = ocp.pack_state(&q, &xi, &g_ec, &g_ee);
+        for (a, b) in x.iter().zip(&back) {
+            assert!((a - b).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn step_matches_group_flow_of_error_system() {
+        // One step of Φ equals q + q̇Δτ and g exp(V̂Δτ) computed with the SE(3) code.
+        let (ocp, x) = ocp();
+        let u: Vec<f64> = (0..14).map(|i| 0.1 * (i as f64 - 6.0)).collect();
+        let dt = 0.05;
+        let mut xn = vec![0.0; x.len()];
+        ocp.step(0.0, &x, &u, dt, &mut xn);
+        let mut dx = vec![0.0; x.len()];
+        ocp.dynamics(0.0, &x, &u, &mut dx);
+        for i in 0..4 {
+            assert!((xn[i] - (x[i] + dx[i] * dt)).abs() < 1e-14);
+        }
+        let v = ocp.view(&x);
+        let r = ocp.rates(&v, &u).expect("regular");
+        let (_, _, g_ec, g_ee) = ocp.unpack_state(&x);
+        let (_, _, n_ec, n_ee) = ocp.unpack_state(&xn);
+        // p ← p + R v Δτ, R ← R exp(ω̂ Δτ).
+        let want_r =
+            g_ec.r * crate::se3::so3_exp(&(Vector3::new(r.v_ec[3], r.v_ec[4], r.v_ec[5]) * dt));
+        assert!((n_ec.r - want_r).norm() < 1e-12);
+        let want_p = g_ee.p + g_ee.r * Vector3::new(r.v_ee[0], r.v_ee[1], r.v_ee[2]) * dt;
+        assert!((n_ee.p - want_p).norm() < 1e-14);
+        // Quaternions stay unit.
+        let qn = &xn[7..11];
+        assert!((qn.iter().map(|a| a * a).sum::<f64>() - 1.0).abs() < 1e-14);
+    }
+
+    #[test]
+    fn terminal_cost_is_rho_times_energy() {
+        let (ocp, x) = ocp();
+        let (q, xi, g_ec, g_ee) = ocp.unpack_state(&x);
+        let world_arm = &ocp.arm;
+        let v = crate::error_system::energy(
+            world_arm,
+            &q,
+            &crate::error_system::ErrorState { xi, g_ec, g_ee },
+        );
+        assert!((ocp.terminal_cost(0.0, &x) - ocp.weights.rho * v).abs() < 1e-14);
+    }
+}
