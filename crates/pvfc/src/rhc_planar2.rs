@@ -16,9 +16,10 @@
 
 use crate::arm::Planar2;
 use crate::error_system::CostWeights;
+use crate::error_system::{adjoint_inv_transpose_apply, adjoint_transpose_apply};
 use crate::scalar::{c, re, Real};
-use crate::se3::{adjoint, adjoint_inv, quat, Pose};
-use nalgebra::{Matrix2, Matrix6, Matrix6x2, Vector2, Vector3, Vector6};
+use crate::se3::{adjoint_apply, adjoint_inv_apply, quat, Pose};
+use nalgebra::{Matrix2, Matrix6x2, Vector2, Vector3, Vector6};
 
 /// State dimension for n = 2.
 pub const NX: usize = 18;
@@ -34,16 +35,15 @@ pub struct Planar2Problem {
     alpha: f64,
     beta: f64,
     delta: f64,
-    /// `Ad(g_d)`.
-    ad_gd: Matrix6<f64>,
-    /// `Ad(g_d⁻¹)`.
-    ad_gd_inv: Matrix6<f64>,
+    /// The reference `g_d` (its adjoints are applied without forming 6×6 matrices).
+    g_d: Pose<f64>,
     w: CostWeights,
 }
 
 /// Forward quantities of one stage.
 struct Forward<S: Real> {
-    q2: S,
+    s2: S,
+    c2: S,
     xi: Vector2<S>,
     p_ec: Vector3<S>,
     q_ec: [S; 4],
@@ -104,14 +104,9 @@ impl Planar2Problem {
             alpha,
             beta,
             delta,
-            ad_gd: adjoint(g_d),
-            ad_gd_inv: adjoint_inv(g_d),
+            g_d: *g_d,
             w: w.clone(),
         }
-    }
-
-    fn lift6<S: Real>(m: &Matrix6<f64>) -> Matrix6<S> {
-        m.map(c::<S>)
     }
 
     /// SPEC §8.3 prediction model with w = 0, fixed size. `None` where `J_bᵀJ_b` or `M` is
@@ -147,14 +142,15 @@ impl Planar2Problem {
         let g_inv = inv2(&(jb.transpose() * jb))?;
         let m_inv = inv2(&m)?;
         // q̇ = ξ + J_b† Ad(g_d) u_c.
-        let a = Self::lift6::<S>(&self.ad_gd) * u_c;
+        let g_d: Pose<S> = self.g_d.lift();
+        let a = adjoint_apply(&g_d, &u_c);
         let y = jb.transpose() * a;
         let d = g_inv * y;
         let dq = xi + d;
         // ξ̇ = M⁻¹(−C(q, q̇)ξ + J_bᵀ Ad(g_d⁻¹)ᵀ e_c + u_ξ).
         let er = quat_rotation_error(&q_ec);
         let e_c = Vector6::new(p_ec[0], p_ec[1], p_ec[2], er[0], er[1], er[2]);
-        let beta_ec = Self::lift6::<S>(&self.ad_gd_inv).transpose() * e_c;
+        let beta_ec = adjoint_inv_transpose_apply(&g_d, &e_c);
         let kappa = -beta * s2;
         let cmat = Matrix2::new(
             kappa * dq[1],
@@ -165,9 +161,10 @@ impl Planar2Problem {
         let rhs = -(cmat * xi) + jb.transpose() * beta_ec + u_xi;
         let dxi = m_inv * rhs;
         // w = Ad(g_d⁻¹) J_b q̇.
-        let w = Self::lift6::<S>(&self.ad_gd_inv) * (jb * dq);
+        let w = adjoint_inv_apply(&g_d, &(jb * dq));
         Some(Forward {
-            q2,
+            s2,
+            c2,
             xi,
             p_ec,
             q_ec,
@@ -308,23 +305,22 @@ impl Planar2Problem {
         let mut b_uc = Vector6::zeros();
         let mut b_ue_v = Vector3::zeros();
         let mut b_ue_w = Vector3::zeros();
-        let mut b_jb = Matrix6x2::zeros();
+        // Only J_b's (0,0) = l1 sin q2 and (1,0) = l1 cos q2 + l2 depend on q.
+        let (mut b_j00, mut b_j10) = (0.0, 0.0);
         let mut b_m = Matrix2::zeros();
 
         // Rotations: Q⁺ = E ⊗ Q with E = exp(−Δτ ω_s); ∂/∂Q = L(E)ᵀλ, ∂/∂ω_s = −Δτ J_expᵀ R(Q)ᵀλ.
         let rot_adjoint =
             |q: &[f64; 4], ang: &Vector3<f64>, l: &[f64; 4], b_q: &mut [f64; 4]| -> Vector3<f64> {
-                let e = quat::exp(&(-ang * dt));
-                let mut mu = [0.0; 4];
+                let phi = -ang * dt;
+                let (e, coeff) = quat_exp_with_coefficients(&phi);
+                // L(E)ᵀ = L(E*) and R(Q)ᵀ = R(Q*), exactly, for any quaternions.
+                let back = quat::mul(&[e[0], -e[1], -e[2], -e[3]], l);
                 for j in 0..4 {
-                    let mut basis = [0.0; 4];
-                    basis[j] = 1.0;
-                    let left = quat::mul(&e, &basis); // L(E) e_j
-                    let right = quat::mul(&basis, q); // R(Q) e_j
-                    b_q[j] += (0..4).map(|i| left[i] * l[i]).sum::<f64>();
-                    mu[j] = (0..4).map(|i| right[i] * l[i]).sum::<f64>();
+                    b_q[j] += back[j];
                 }
-                -quat_exp_vjp(&(-ang * dt), &mu) * dt
+                let mu = quat::mul(l, &[q[0], -q[1], -q[2], -q[3]]);
+                -quat_exp_vjp(&phi, &coeff, &mu) * dt
             };
         // p⁺ = p − Δτ (lin + ang × p).
         let b_ang_c = rot_adjoint(&f.q_ec, &w_w, &l_qc, &mut b_qc) - f.p_ec.cross(&l_pc) * dt;
@@ -339,9 +335,10 @@ impl Planar2Problem {
         );
 
         // w = Ad(g_d⁻¹) hand, hand = J_b q̇.
-        let b_hand = self.ad_gd_inv.transpose() * b_w;
+        let b_hand = adjoint_inv_transpose_apply(&self.g_d, &b_w);
         let mut b_dq = f.jb.transpose() * b_hand + l_q * dt;
-        b_jb += b_hand * f.dq.transpose();
+        b_j00 += b_hand[0] * f.dq[0];
+        b_j10 += b_hand[1] * f.dq[0];
 
         // ξ̇ = M⁻¹ r, r = −C ξ + J_bᵀ β + u_ξ.
         let b_dxi = l_xi * dt;
@@ -353,13 +350,14 @@ impl Planar2Problem {
         // C = κ(q2) [[q̇2, q̇1 + q̇2], [−q̇1, 0]], κ = −β sin q2.
         b_dq[0] += f.kappa * (b_c[(0, 1)] - b_c[(1, 0)]);
         b_dq[1] += f.kappa * (b_c[(0, 0)] + b_c[(0, 1)]);
-        let dkappa = -self.beta * f.q2.cos();
+        let dkappa = -self.beta * f.c2;
         b_q2 += dkappa
             * (b_c[(0, 0)] * f.dq[1] + b_c[(0, 1)] * (f.dq[0] + f.dq[1]) - b_c[(1, 0)] * f.dq[0]);
         // J_bᵀ β with β = Ad(g_d⁻¹)ᵀ e_c.
         let b_beta = f.jb * b_r;
-        b_jb += f.beta_ec * b_r.transpose();
-        let b_ec = self.ad_gd_inv * b_beta;
+        b_j00 += f.beta_ec[0] * b_r[0];
+        b_j10 += f.beta_ec[1] * b_r[0];
+        let b_ec = adjoint_inv_apply(&self.g_d, &b_beta);
         b_pc += Vector3::new(b_ec[0], b_ec[1], b_ec[2]);
         quat_rotation_error_vjp(&f.q_ec, &Vector3::new(b_ec[3], b_ec[4], b_ec[5]), &mut b_qc);
 
@@ -367,15 +365,16 @@ impl Planar2Problem {
         b_xi += b_dq;
         let b_y = f.g_inv.transpose() * b_dq;
         let b_g = -(b_y * f.d.transpose());
-        b_jb += f.jb * (b_g + b_g.transpose());
-        b_jb += f.a * b_y.transpose();
+        let b_gs = b_g + b_g.transpose();
+        b_j00 += f.jb[(0, 0)] * b_gs[(0, 0)] + f.a[0] * b_y[0];
+        b_j10 += f.jb[(1, 0)] * b_gs[(0, 0)] + f.jb[(1, 1)] * b_gs[(1, 0)] + f.a[1] * b_y[0];
         let b_a = f.jb * b_y;
-        b_uc += self.ad_gd.transpose() * b_a;
+        b_uc += adjoint_transpose_apply(&self.g_d, &b_a);
         let _ = f.y;
 
         // J_b(q2), M(q2).
-        let (s2, c2) = (f.q2.sin(), f.q2.cos());
-        b_q2 += b_jb[(0, 0)] * self.l1 * c2 - b_jb[(1, 0)] * self.l1 * s2;
+        let (s2, c2) = (f.s2, f.c2);
+        b_q2 += b_j00 * self.l1 * c2 - b_j10 * self.l1 * s2;
         b_q2 += -self.beta * s2 * (2.0 * b_m[(0, 0)] + b_m[(0, 1)] + b_m[(1, 0)]);
         let _ = f.m;
 
@@ -434,19 +433,29 @@ impl Planar2Problem {
     }
 }
 
-/// `∇_φ [μᵀ exp(φ)]` for the quaternion exponential `exp(φ) = [cos(θ/2), sin(θ/2)/θ φ]`.
-fn quat_exp_vjp(phi: &Vector3<f64>, mu: &[f64; 4]) -> Vector3<f64> {
+/// `exp(φ)` and the coefficients `(sh, g)` of its derivative, `sh = sin(θ/2)/θ`,
+/// `g = sh'(θ)/θ`, from one sine/cosine pair (Taylor branch near θ = 0, as [`quat::exp`]).
+fn quat_exp_with_coefficients(phi: &Vector3<f64>) -> ([f64; 4], (f64, f64)) {
     let t2 = phi.dot(phi);
-    // sh = sin(θ/2)/θ, g = sh'(θ)/θ.
-    let (sh, g) = if t2 < 1e-6 {
-        (0.5 - t2 / 48.0 + t2 * t2 / 3840.0, -1.0 / 24.0 + t2 / 960.0)
+    let (cw, sh, g) = if t2 < 1e-6 {
+        (
+            1.0 - t2 / 8.0 + t2 * t2 / 384.0,
+            0.5 - t2 / 48.0 + t2 * t2 / 3840.0,
+            -1.0 / 24.0 + t2 / 960.0,
+        )
     } else {
         let th = t2.sqrt();
-        let (s, co) = ((th / 2.0).sin(), (th / 2.0).cos());
-        (s / th, (0.5 * th * co - s) / (th * t2))
+        let (s, co) = (th / 2.0).sin_cos();
+        (co, s / th, (0.5 * th * co - s) / (th * t2))
     };
+    ([cw, phi[0] * sh, phi[1] * sh, phi[2] * sh], (sh, g))
+}
+
+/// `∇_φ [μᵀ exp(φ)]` for `exp(φ) = [cos(θ/2), sh φ]`:
+/// `−½ μ_w sh φ + sh μ_v + (μ_v·φ) g φ`.
+fn quat_exp_vjp(phi: &Vector3<f64>, (sh, g): &(f64, f64), mu: &[f64; 4]) -> Vector3<f64> {
     let mv = Vector3::new(mu[1], mu[2], mu[3]);
-    -phi * (0.5 * mu[0] * sh) + mv * sh + phi * (mv.dot(phi) * g)
+    -phi * (0.5 * mu[0] * sh) + mv * *sh + phi * (mv.dot(phi) * *g)
 }
 
 /// Adds `∇_Q [ȳᵀ e_R(Q)]`, `e_R = 2 w v / N`, `N = |Q|²`.
