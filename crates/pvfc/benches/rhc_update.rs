@@ -19,7 +19,10 @@ fn setup(horizon: f64, steps: usize, automatic: bool) -> (Cgmres<VisualServoOcp>
         ocp = ocp.with_automatic_derivatives();
     }
     let g_ec = w.g_d.inverse() * w.arm.forward_kinematics(&w.q0).inverse() * w.g_wo0;
-    let g_ee = Pose::from_rotvec(nalgebra::Vector3::new(0.0, -0.004, 0.0), nalgebra::Vector3::new(0.0, 0.0, -0.015));
+    let g_ee = Pose::from_rotvec(
+        nalgebra::Vector3::new(0.0, -0.004, 0.0),
+        nalgebra::Vector3::new(0.0, 0.0, -0.015),
+    );
     let x = ocp.pack_state(&w.q0, &DVector::zeros(2), &g_ec, &g_ee);
     let settings = Settings {
         horizon: Horizon::Fixed(horizon),
@@ -33,7 +36,9 @@ fn setup(horizon: f64, steps: usize, automatic: bool) -> (Cgmres<VisualServoOcp>
         shooting: Shooting::Single,
     };
     let mut solver = Cgmres::new(ocp, settings).expect("valid settings");
-    solver.solve_to_convergence(0.0, &x, 1e-8, 50).expect("converges");
+    solver
+        .solve_to_convergence(0.0, &x, 1e-8, 50)
+        .expect("converges");
     assert_eq!(x.len(), solver.problem().state_dim());
     (solver, x)
 }
@@ -68,7 +73,10 @@ impl pvfc::sim::Controller for Recorder {
     fn name(&self) -> &str {
         "recorder"
     }
-    fn update(&mut self, ctx: &pvfc::sim::ControlContext) -> Result<pvfc::sim::Command, pvfc::Error> {
+    fn update(
+        &mut self,
+        ctx: &pvfc::sim::ControlContext,
+    ) -> Result<pvfc::sim::Command, pvfc::Error> {
         self.states.push(self.inner.solver_state(ctx)?);
         self.inner.update(ctx)
     }
@@ -97,7 +105,11 @@ fn bench_closed_loop(c: &mut Criterion) {
                         break;
                     }
                     let start = std::time::Instant::now();
-                    black_box(solver.update(k as f64 * 1e-3, black_box(x)).expect("update"));
+                    black_box(
+                        solver
+                            .update(k as f64 * 1e-3, black_box(x))
+                            .expect("update"),
+                    );
                     total += start.elapsed();
                     done += 1;
                 }

@@ -7,7 +7,10 @@ use pvfc::sim::{integral_cost, simulate, Controller, PassivityController, Record
 
 fn rise_time(records: &[Record]) -> Option<f64> {
     let e0 = records[0].e_r.norm();
-    records.iter().find(|r| r.e_r.norm() <= 0.1 * e0).map(|r| r.t)
+    records
+        .iter()
+        .find(|r| r.e_r.norm() <= 0.1 * e0)
+        .map(|r| r.t)
 }
 
 #[test]
@@ -27,15 +30,29 @@ fn receding_horizon_converges_faster_and_cheaper_than_passivity() {
     assert_eq!(stats.updates, 3000);
     assert!(stats.max_residual.is_finite());
     // The optimality residual stays small once the continuation has caught up.
-    let late = run.records.iter().filter(|r| r.t > 0.5).map(|r| r.residual).fold(0.0, f64::max);
+    let late = run
+        .records
+        .iter()
+        .filter(|r| r.t > 0.5)
+        .map(|r| r.residual)
+        .fold(0.0, f64::max);
     assert!(late < 1e-2, "‖F‖ after 0.5 s up to {late}");
 
     let mut pas = PassivityController::new(scenario.passivity.clone());
     let base = simulate(&scenario, &mut pas, |_| {}).expect("runs");
-    let (j_rhc, j_pas) = (integral_cost(&run.records, 3.0), integral_cost(&base.records, 3.0));
+    let (j_rhc, j_pas) = (
+        integral_cost(&run.records, 3.0),
+        integral_cost(&base.records, 3.0),
+    );
     assert!(j_rhc < j_pas, "J_I: rhc {j_rhc} vs passivity {j_pas}");
-    let (t_rhc, t_pas) = (rise_time(&run.records).expect("rises"), rise_time(&base.records).expect("rises"));
-    assert!(t_rhc < t_pas, "rise time: rhc {t_rhc} s vs passivity {t_pas} s");
+    let (t_rhc, t_pas) = (
+        rise_time(&run.records).expect("rises"),
+        rise_time(&base.records).expect("rises"),
+    );
+    assert!(
+        t_rhc < t_pas,
+        "rise time: rhc {t_rhc} s vs passivity {t_pas} s"
+    );
     assert_eq!(rhc.name(), "rhc");
 }
 
@@ -46,7 +63,8 @@ fn solver_failure_falls_back_to_the_clf_law_and_recovers() {
     let mut scenario = Scenario::load("paper-sim").expect("embedded scenario");
     scenario.duration = 3.0;
     let world = scenario.world().expect("valid");
-    let ocp = pvfc::rhc::VisualServoOcp::new(world.arm, world.g_d, scenario.weights.clone()).expect("valid");
+    let ocp = pvfc::rhc::VisualServoOcp::new(world.arm, world.g_d, scenario.weights.clone())
+        .expect("valid");
     let mut rhc = RhcController::new(
         ocp,
         pvfc::rhc::RhcSettings {
@@ -63,7 +81,14 @@ fn solver_failure_falls_back_to_the_clf_law_and_recovers() {
     let run = simulate(&scenario, &mut rhc, |_| {}).expect("runs despite the solver");
     let stats = rhc.stats();
     assert_eq!(stats.fallbacks, 3000, "every update fell back");
-    assert!(!rhc.log.is_empty() && rhc.log[0].contains("CLF"), "{:?}", rhc.log.first());
+    assert!(
+        !rhc.log.is_empty() && rhc.log[0].contains("CLF"),
+        "{:?}",
+        rhc.log.first()
+    );
     let e_r = run.records.last().expect("records").e_r.norm();
-    assert!(e_r < 0.1 * run.records[0].e_r.norm(), "the CLF law still converges: ‖e_r‖ = {e_r}");
+    assert!(
+        e_r < 0.1 * run.records[0].e_r.norm(),
+        "the CLF law still converges: ‖e_r‖ = {e_r}"
+    );
 }
