@@ -23,6 +23,14 @@ struct Cli {
 enum Command {
     /// Run a scenario in closed loop and write trajectory.csv, summary.json and plots.
     Simulate(SimulateArgs),
+    /// Solve the receding-horizon OCP once, to convergence (‖F‖ < 1e−10), at a scenario's
+    /// visual-loop state, and print the solution as JSON.
+    Solve(SolveArgs),
+    /// Reproduce the paper's results.
+    Reproduce {
+        #[command(subcommand)]
+        target: ReproduceTarget,
+    },
     /// List the embedded scenarios.
     Scenarios,
     /// Scenario utilities.
@@ -39,6 +47,40 @@ enum ScenarioCommand {
         /// Embedded name or file path.
         name: String,
     },
+}
+
+#[derive(Subcommand)]
+enum ReproduceTarget {
+    /// §4.1's simulation: fig6 (‖x‖), fig7 (e_r, receding horizon vs passivity law) and
+    /// table1 (J_I for T ∈ {0.02, …, 1} × ρ ∈ {1, 5}, N = 20, plus the passivity law).
+    PaperSim {
+        /// Output directory.
+        #[arg(long, default_value = "out/paper-sim")]
+        out: PathBuf,
+        /// Smoke test: 0.3 s runs instead of 3 s (the table keeps all its rows).
+        #[arg(long)]
+        quick: bool,
+    },
+}
+
+#[derive(clap::Args)]
+struct SolveArgs {
+    /// Embedded scenario name or path to a TOML file.
+    #[arg(long, default_value = "paper-sim")]
+    scenario: String,
+    /// Pose the problem at the visual loop's state at this time (s) of a passivity-law run
+    /// (0: the initial state).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    at: f64,
+    /// Horizon T (s).
+    #[arg(long)]
+    horizon: Option<f64>,
+    /// Discretization steps N.
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Terminal weight ρ of F = ρV.
+    #[arg(long)]
+    rho: Option<f64>,
 }
 
 #[derive(Clone, Copy, PartialEq, ValueEnum)]
@@ -125,6 +167,10 @@ fn run() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Simulate(args) => simulate_command(&args),
+        Command::Solve(args) => solve_command(&args),
+        Command::Reproduce {
+            target: ReproduceTarget::PaperSim { out, quick },
+        } => reproduce_paper_sim(&out, quick),
         Command::Scenarios => {
             for (name, text) in EMBEDDED {
                 let s = Scenario::from_toml(text, name)?;
@@ -249,6 +295,55 @@ fn write_outputs(
             &format!("{} / {}", scenario.name, controller.name()),
             &result.records,
         )?;
+    }
+    Ok(())
+}
+
+fn solve_command(args: &SolveArgs) -> Result<()> {
+    let overrides = RhcArgs {
+        horizon: args.horizon,
+        steps: args.steps,
+        rho: args.rho,
+        ..RhcArgs::default()
+    };
+    let scenario = load_scenario(&args.scenario, None, &overrides)?;
+    let solution = pvfc::solve::solve_scenario_at(&scenario, args.at).with_context(|| {
+        format!(
+            "solving the OCP of `{}` at t = {} s",
+            scenario.name, args.at
+        )
+    })?;
+    println!("{}", serde_json::to_string_pretty(&solution)?);
+    Ok(())
+}
+
+fn reproduce_paper_sim(out: &Path, quick: bool) -> Result<()> {
+    let opts = pvfc::reproduce::PaperSimOptions {
+        out: out.to_path_buf(),
+        quick,
+    };
+    let pb = ProgressBar::new(0);
+    pb.set_style(
+        ProgressStyle::with_template("table 1 [{bar:40}] {pos}/{len} runs {elapsed_precise}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    let report = pvfc::reproduce::paper_sim(&opts, &|done, total| {
+        pb.set_length(total as u64);
+        pb.set_position(done as u64);
+    });
+    pb.finish_and_clear();
+    let report = report.context("reproducing paper-sim")?;
+    for t in &report.trends {
+        let verdict = match t.holds {
+            Some(true) => "holds",
+            Some(false) => "does not hold",
+            None => "not checked",
+        };
+        println!("{}: {verdict}. {}", t.claim, t.detail);
+    }
+    for f in &report.files {
+        println!("wrote {}", f.display());
     }
     Ok(())
 }

@@ -14,6 +14,8 @@
 //! | [`scenario`] | §9 | TOML scenarios |
 //! | [`sim`] | §9 | multi-rate closed-loop simulator |
 //! | [`output`], [`plot`] | — | CSV, JSON summary, figures |
+//! | [`solve`] | §8.1, §8.3 | one OCP solved to convergence (`pvfc solve`) |
+//! | [`reproduce`] | §9.2, §10 | the paper's Fig. 6, Fig. 7 and Table 1 (`pvfc reproduce`) |
 #![warn(missing_docs)]
 
 pub mod arm;
@@ -24,12 +26,14 @@ pub mod observer;
 pub mod output;
 pub mod passivity;
 pub mod plot;
+pub mod reproduce;
 pub mod rhc;
 pub mod rhc_planar2;
 pub mod scalar;
 pub mod scenario;
 pub mod se3;
 pub mod sim;
+pub mod solve;
 pub mod torque;
 
 pub use error::Error;
