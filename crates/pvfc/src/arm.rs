@@ -246,8 +246,20 @@ pub fn rk4_step<A: Manipulator>(
     tau: &DVector<f64>,
     dt: f64,
 ) -> Result<(DVector<f64>, DVector<f64>), Error> {
+    rk4_step_with(arm, q, dq, dt, |_| tau.clone())
+}
+
+/// Fixed-step RK4 with a torque that may depend on the joint velocity inside the step
+/// (`τ + τ_d(q̇)`, e.g. joint friction).
+pub fn rk4_step_with<A: Manipulator>(
+    arm: &A,
+    q: &DVector<f64>,
+    dq: &DVector<f64>,
+    dt: f64,
+    torque: impl Fn(&DVector<f64>) -> DVector<f64>,
+) -> Result<(DVector<f64>, DVector<f64>), Error> {
     let f = |q: &DVector<f64>, dq: &DVector<f64>| -> Result<_, Error> {
-        Ok((dq.clone(), arm.forward_dynamics(q, dq, tau)?))
+        Ok((dq.clone(), arm.forward_dynamics(q, dq, &torque(dq))?))
     };
     let (k1q, k1v) = f(q, dq)?;
     let (k2q, k2v) = f(&(q + &k1q * (dt / 2.0)), &(dq + &k1v * (dt / 2.0)))?;

@@ -85,6 +85,16 @@ pub fn summary(
             *m = m.max(v.abs());
         }
     }
+    // 99th percentile of |τ_i| per joint (SPEC §9.3: keeps torque spikes visible).
+    let p99_tau: Vec<f64> = (0..n)
+        .map(|i| {
+            let mut v: Vec<f64> = recs.iter().map(|r| r.tau[i].abs()).collect();
+            v.sort_by(f64::total_cmp);
+            v.get(((v.len() as f64 * 0.99).ceil() as usize).saturating_sub(1))
+                .copied()
+                .unwrap_or(0.0)
+        })
+        .collect();
     let v0 = recs.first().map_or(0.0, |r| r.energy);
     let tol = ENERGY_TOLERANCE * v0.max(1e-12);
     let e_r0 = recs.first().map_or(0.0, |r| r.e_r.norm());
@@ -107,6 +117,7 @@ pub fn summary(
         "initial_error_norm": e_r0,
         "rise_time_s": rise,
         "max_abs_torque": max_tau,
+        "p99_abs_torque": p99_tau,
         "energy_nonincreasing": result.max_energy_increase <= tol,
         "energy_max_step_increase": result.max_energy_increase,
         "energy_tolerance": tol,

@@ -364,6 +364,19 @@ pub struct RhcController {
     stats: SolverStats,
     /// Log lines of fallbacks (time and cause).
     pub log: Vec<String>,
+    prediction_window: Option<(f64, f64)>,
+    predictions: Vec<Prediction>,
+}
+
+/// The predicted horizon of one update: node times and predicted states (SPEC §8.3 model).
+#[derive(Clone, Debug)]
+pub struct Prediction {
+    /// Update time t; node i is at `t + i Δτ`.
+    pub t: f64,
+    /// `Δτ = T/N`.
+    pub dt: f64,
+    /// Predicted `(q, ξ, g_ec, g_ee)` at nodes 0..N.
+    pub nodes: Vec<(DVector<f64>, DVector<f64>, Pose<f64>, Pose<f64>)>,
 }
 
 impl RhcController {
@@ -391,7 +404,20 @@ impl RhcController {
             update_times_us: Vec::new(),
             stats: SolverStats::default(),
             log: Vec::new(),
+            prediction_window: None,
+            predictions: Vec::new(),
         })
+    }
+
+    /// Keeps the predicted horizon of every update with `t0 ≤ t ≤ t1` (for plots such as the
+    /// paper's Fig. 10).
+    pub fn record_predictions(&mut self, t0: f64, t1: f64) {
+        self.prediction_window = Some((t0, t1));
+    }
+
+    /// The recorded predictions.
+    pub fn predictions(&self) -> &[Prediction] {
+        &self.predictions
     }
 
     /// The solver (for inspection: predicted states, U, U̇).
@@ -536,6 +562,23 @@ impl Controller for RhcController {
                 }
             }
         };
+        if let Some((t0, t1)) = self.prediction_window {
+            if (t0..=t1).contains(&ctx.t) && residual.is_finite() {
+                let nx = self.solver.problem().state_dim();
+                let p = self.solver.problem();
+                let nodes = self
+                    .solver
+                    .predicted_states()
+                    .chunks_exact(nx)
+                    .map(|x| p.unpack_state(x))
+                    .collect();
+                self.predictions.push(Prediction {
+                    t: ctx.t,
+                    dt: self.solver.horizon(ctx.t) / self.settings.steps as f64,
+                    nodes,
+                });
+            }
+        }
         let rate = self.solver.solution_rate();
         let u_c_rate = if rate.len() >= nu {
             Vector6::from_column_slice(&rate[n..n + 6])

@@ -14,7 +14,13 @@ use nalgebra::{DVector, Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// Embedded scenarios: (name, TOML text).
-pub const EMBEDDED: &[(&str, &str)] = &[("paper-sim", include_str!("../scenarios/paper-sim.toml"))];
+pub const EMBEDDED: &[(&str, &str)] = &[
+    ("paper-sim", include_str!("../scenarios/paper-sim.toml")),
+    (
+        "paper-experiment",
+        include_str!("../scenarios/paper-experiment.toml"),
+    ),
+];
 
 /// A complete simulation scenario.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -54,6 +60,9 @@ pub struct Scenario {
     /// Measurement noise.
     #[serde(default)]
     pub noise: NoiseSpec,
+    /// Joint friction in the plant.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub friction: Option<FrictionSpec>,
 }
 
 /// The arm model.
@@ -125,12 +134,56 @@ pub struct CameraSpec {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TargetSpec {
-    /// `p_wo(0)` (m).
-    pub position: [f64; 3],
-    /// `ξθ_wo(0)` (rad).
-    pub rotation_vector: [f64; 3],
+    /// `p_wo` (m) of a static target; omit when `motion` gives the pose.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position: Option<[f64; 3]>,
+    /// `ξθ_wo` (rad) of a static target; omit when `motion` gives the pose.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotation_vector: Option<[f64; 3]>,
     /// Side of the square of four feature points (m).
     pub side: f64,
+    /// How the target moves (default: it does not).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motion: Option<TargetMotion>,
+}
+
+/// A target path.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum TargetMotion {
+    /// `g_wo(t) = FK(q_ref(t)) g_d` with `q_ref` piecewise linear through `(times[k], q[k])` and
+    /// held outside them (SPEC §9.3): a path the arm can follow exactly.
+    JointPath {
+        /// Increasing times (s).
+        times: Vec<f64>,
+        /// Joint angles at those times (one row per time, n entries each).
+        q: Vec<Vec<f64>>,
+    },
+}
+
+/// Joint friction in the plant (not in the controller's model): per joint
+/// `τ_d = −b q̇ − f_c tanh(q̇ / v_s)` (SPEC §9.3).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrictionSpec {
+    /// Viscous coefficients b (N·m·s).
+    pub viscous: Vec<f64>,
+    /// Coulomb levels f_c (N·m).
+    pub coulomb: Vec<f64>,
+    /// Velocity scale v_s of the smooth sign (rad/s).
+    pub velocity_scale: f64,
+}
+
+impl FrictionSpec {
+    /// `τ_d(q̇)`.
+    pub fn torque(&self, dq: &DVector<f64>) -> DVector<f64> {
+        DVector::from_iterator(
+            dq.len(),
+            dq.iter()
+                .zip(self.viscous.iter().zip(&self.coulomb))
+                .map(|(v, (b, fc))| -b * v - fc * (v / self.velocity_scale).tanh()),
+        )
+    }
 }
 
 /// The initial estimation error `g_ee(0)`.
@@ -156,6 +209,13 @@ pub struct Timing {
     pub camera_period: f64,
     /// Visual loop / controller update period.
     pub control_period: f64,
+    /// Image-processing latency: a frame taken at t is usable from t + latency (s).
+    #[serde(default)]
+    pub camera_latency: f64,
+    /// A frame older than this (s) is not used; the visual update is then skipped and the
+    /// observer coasts. Default: 2.5 camera periods.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_frame_age: Option<f64>,
 }
 
 /// Receding-horizon settings (SPEC §8.4).
@@ -184,13 +244,16 @@ impl Default for RhcSpec {
     }
 }
 
-/// Measurement noise.
+/// Measurement noise and faults.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NoiseSpec {
     /// Standard deviation of Gaussian pixel noise on each image coordinate (px).
     #[serde(default)]
     pub pixel_sigma: f64,
+    /// Probability that a camera frame is lost (seeded).
+    #[serde(default)]
+    pub frame_drop_rate: f64,
 }
 
 /// The arm, built from its spec.
@@ -250,6 +313,10 @@ pub struct World {
     pub g_wc: Pose<f64>,
     /// `g_wo(0)`.
     pub g_wo0: Pose<f64>,
+    /// The target's path (None: static).
+    pub motion: Option<TargetMotion>,
+    /// Joint friction of the plant.
+    pub friction: Option<FrictionSpec>,
     /// `g_d`.
     pub g_d: Pose<f64>,
     /// `ḡ_co(0)`.
@@ -352,6 +419,38 @@ impl Scenario {
         if !(self.noise.pixel_sigma.is_finite() && self.noise.pixel_sigma >= 0.0) {
             return Err(Error::invalid("noise.pixel_sigma", "must be non-negative"));
         }
+        if !(0.0..1.0).contains(&self.noise.frame_drop_rate) {
+            return Err(Error::invalid("noise.frame_drop_rate", "must be in [0, 1)"));
+        }
+        if !(t.camera_latency.is_finite() && t.camera_latency >= 0.0) {
+            return Err(Error::invalid(
+                "timing.camera_latency",
+                "must be non-negative",
+            ));
+        }
+        if let Some(a) = t.max_frame_age {
+            positive("timing.max_frame_age", a)?;
+        }
+        if let Some(f) = &self.friction {
+            for (field, v) in [
+                ("friction.viscous", &f.viscous),
+                ("friction.coulomb", &f.coulomb),
+            ] {
+                if v.len() != n {
+                    return Err(Error::invalid(
+                        field,
+                        format!("needs {n} entries (one per joint), got {}", v.len()),
+                    ));
+                }
+                if let Some(i) = v.iter().position(|x| !(x.is_finite() && *x >= 0.0)) {
+                    return Err(Error::invalid(
+                        format!("{field}[{i}]"),
+                        "must be non-negative",
+                    ));
+                }
+            }
+            positive("friction.velocity_scale", f.velocity_scale)?;
+        }
         let c = &self.camera;
         positive("camera.focal_length_px", c.focal_length_px)?;
         if c.image_size[0] == 0 || c.image_size[1] == 0 {
@@ -360,8 +459,17 @@ impl Scenario {
         for (field, v) in [
             ("camera.position", &c.position[..]),
             ("camera.rotation_vector", &c.rotation_vector[..]),
-            ("target.position", &self.target.position[..]),
-            ("target.rotation_vector", &self.target.rotation_vector[..]),
+            (
+                "target.position",
+                self.target.position.as_ref().map_or(&[][..], |p| &p[..]),
+            ),
+            (
+                "target.rotation_vector",
+                self.target
+                    .rotation_vector
+                    .as_ref()
+                    .map_or(&[][..], |p| &p[..]),
+            ),
             ("reference.position", &self.reference.position[..]),
             (
                 "reference.rotation_vector",
@@ -389,10 +497,30 @@ impl Scenario {
         };
         let target = Target::square(self.target.side);
         let g_wc = Pose::from_rotvec(Vector3::from(c.position), Vector3::from(c.rotation_vector));
-        let g_wo0 = Pose::from_rotvec(
-            Vector3::from(self.target.position),
-            Vector3::from(self.target.rotation_vector),
-        );
+        let g_d = self.reference.pose();
+        let g_wo0 = match (
+            &self.target.motion,
+            self.target.position,
+            self.target.rotation_vector,
+        ) {
+            (None, Some(p), Some(r)) => Pose::from_rotvec(Vector3::from(p), Vector3::from(r)),
+            (None, _, _) => {
+                return Err(Error::invalid(
+                    "target.position",
+                    "a static target needs both `position` and `rotation_vector`",
+                ))
+            }
+            (Some(m), None, None) => {
+                m.validate(n, self.duration)?;
+                m.pose(&arm, &g_d, 0.0)
+            }
+            (Some(_), _, _) => {
+                return Err(Error::invalid(
+                    "target.position",
+                    "give either a static pose or `target.motion`, not both",
+                ))
+            }
+        };
         let g_co0 = g_wc.inverse() * g_wo0;
         let f0 = camera.project(&g_co0, &target).map_err(|e| {
             Error::invalid(
@@ -444,12 +572,90 @@ impl Scenario {
             target,
             g_wc,
             g_wo0,
-            g_d: self.reference.pose(),
+            motion: self.target.motion.clone(),
+            friction: self.friction.clone(),
+            g_d,
             g_co_bar0,
             q0,
             dq0: DVector::from_vec(self.initial.dq.clone()),
             clf_violations,
         })
+    }
+}
+
+impl TargetMotion {
+    /// Checks the path: increasing times, n joint angles per row, finite values.
+    pub fn validate(&self, n: usize, _duration: f64) -> Result<(), Error> {
+        match self {
+            TargetMotion::JointPath { times, q } => {
+                if times.is_empty() || times.len() != q.len() {
+                    return Err(Error::invalid(
+                        "target.motion.q",
+                        format!(
+                            "needs one row per time ({} times, {} rows), at least one",
+                            times.len(),
+                            q.len()
+                        ),
+                    ));
+                }
+                finite_all("target.motion.times", times)?;
+                if let Some(k) = times.windows(2).position(|w| w[1] <= w[0]) {
+                    return Err(Error::invalid(
+                        format!("target.motion.times[{}]", k + 1),
+                        "times must increase",
+                    ));
+                }
+                for (k, row) in q.iter().enumerate() {
+                    if row.len() != n {
+                        return Err(Error::invalid(
+                            format!("target.motion.q[{k}]"),
+                            format!("needs {n} joint angles, got {}", row.len()),
+                        ));
+                    }
+                    finite_all(&format!("target.motion.q[{k}]"), row)?;
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// `q_ref(t)` of a joint path.
+    pub fn joint_reference(&self, t: f64) -> DVector<f64> {
+        match self {
+            TargetMotion::JointPath { times, q } => {
+                let k = times.partition_point(|&tk| tk <= t);
+                if k == 0 {
+                    return DVector::from_row_slice(&q[0]);
+                }
+                if k == times.len() {
+                    return DVector::from_row_slice(&q[k - 1]);
+                }
+                let s = (t - times[k - 1]) / (times[k] - times[k - 1]);
+                DVector::from_iterator(
+                    q[k].len(),
+                    q[k - 1].iter().zip(&q[k]).map(|(a, b)| a + s * (b - a)),
+                )
+            }
+        }
+    }
+
+    /// `g_wo(t)`.
+    pub fn pose(&self, arm: &Arm, g_d: &Pose<f64>, t: f64) -> Pose<f64> {
+        match self {
+            TargetMotion::JointPath { .. } => {
+                arm.forward_kinematics(&self.joint_reference(t)) * *g_d
+            }
+        }
+    }
+}
+
+impl World {
+    /// The true target pose `g_wo(t)`.
+    pub fn target_pose(&self, t: f64) -> Pose<f64> {
+        match &self.motion {
+            None => self.g_wo0,
+            Some(m) => m.pose(&self.arm, &self.g_d, t),
+        }
     }
 }
 

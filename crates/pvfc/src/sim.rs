@@ -16,7 +16,7 @@
 //!   `ξ = q̇ − q̇_d`, and the torque law (16); a passivity controller's `u_ξ = −K_ξ ξ` is
 //!   evaluated here from the current ξ.
 
-use crate::arm::{rk4_step, Manipulator};
+use crate::arm::{rk4_step_with, Manipulator};
 use crate::error::Error;
 use crate::error_system::{energy, stage_cost, ErrorInput, ErrorState};
 use crate::observer::{control_error, VisualMotionObserver};
@@ -24,7 +24,7 @@ use crate::scenario::{Scenario, World};
 use crate::se3::{error_vector, Pose};
 use crate::torque::{reference_acceleration, reference_velocity, torque_law, JointReference};
 use nalgebra::{DVector, Vector6};
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
 /// What the visual loop hands the controller at an update.
@@ -184,8 +184,36 @@ pub struct EventCounts {
     pub control_updates: usize,
     /// Camera frames taken.
     pub camera_frames: usize,
+    /// Frames lost (the scenario's `noise.frame_drop_rate`).
+    pub frames_dropped: usize,
+    /// Frames in which a feature point was outside the image or behind the camera.
+    pub frames_out_of_view: usize,
+    /// Controller updates without a usable frame: the visual update was skipped (`e_e = 0`,
+    /// the observer coasts on its model).
+    pub visual_updates_skipped: usize,
     /// Updates where eq. (13) had to clamp ‖e_R,ee‖ > 1.
     pub estimate_clamped: usize,
+    /// The first events, with their times (at most [`MAX_LOGGED_EVENTS`]).
+    pub log: Vec<String>,
+}
+
+/// How many events are kept in [`EventCounts::log`].
+pub const MAX_LOGGED_EVENTS: usize = 50;
+
+impl EventCounts {
+    fn note(&mut self, message: String) {
+        if self.log.len() < MAX_LOGGED_EVENTS {
+            self.log.push(message);
+        }
+    }
+}
+
+/// A camera frame: features taken at `t`, usable from `t + latency`.
+#[derive(Clone, Debug)]
+struct Frame {
+    taken: f64,
+    available: f64,
+    features: DVector<f64>,
 }
 
 /// The result of a run.
@@ -234,10 +262,11 @@ pub fn simulate(
 
     let mut q = world.q0.clone();
     let mut dq = world.dq0.clone();
-    let g_wo = world.g_wo0; // static target
     let mut observer = VisualMotionObserver::new(world.g_co_bar0);
-    let mut features: Option<DVector<f64>> = None;
+    let mut frames: std::collections::VecDeque<Frame> = std::collections::VecDeque::new();
+    let mut latest: Option<Frame> = None;
     let mut next_frame_time = 0.0;
+    let max_age = timing.max_frame_age.unwrap_or(2.5 * timing.camera_period);
     let mut command: Option<Command> = None;
     let mut command_time = 0.0;
     let mut e_c_held = Vector6::zeros();
@@ -251,30 +280,73 @@ pub fn simulate(
 
     for step in 0..=total_steps {
         let t = step as f64 * h;
-        // Camera frame.
+        let g_wo = world.target_pose(t);
+        // Camera frame: true features + noise, unless lost or out of view.
         if t + 1e-12 >= next_frame_time {
+            events.camera_frames += 1;
             let g_co = world.g_wc.inverse() * g_wo;
-            let mut f = world.camera.project(&g_co, &world.target)?;
-            if scenario.noise.pixel_sigma > 0.0 {
-                for v in f.iter_mut() {
-                    *v += noise.sample(&mut rng);
+            let dropped = scenario.noise.frame_drop_rate > 0.0
+                && rng.random::<f64>() < scenario.noise.frame_drop_rate;
+            let projected = world.camera.project(&g_co, &world.target).ok().filter(|f| {
+                (0..world.target.points.len())
+                    .all(|i| world.camera.in_image([f[2 * i], f[2 * i + 1]]))
+            });
+            match projected {
+                _ if dropped => {
+                    events.frames_dropped += 1;
+                    events.note(format!("t = {t:.4} s: frame lost"));
+                }
+                Some(mut f) => {
+                    if scenario.noise.pixel_sigma > 0.0 {
+                        for v in f.iter_mut() {
+                            *v += noise.sample(&mut rng);
+                        }
+                    }
+                    frames.push_back(Frame {
+                        taken: t,
+                        available: t + timing.camera_latency,
+                        features: f,
+                    });
+                }
+                None => {
+                    events.frames_out_of_view += 1;
+                    events.note(format!(
+                        "t = {t:.4} s: a feature point is outside the image or behind the camera"
+                    ));
                 }
             }
-            features = Some(f);
-            events.camera_frames += 1;
             while next_frame_time <= t + 1e-12 {
                 next_frame_time += timing.camera_period;
             }
         }
-        // Controller update.
+        while frames.front().is_some_and(|f| f.available <= t + 1e-12) {
+            latest = frames.pop_front();
+        }
+        // Controller update: the visual loop on the most recent usable frame.
         if step % control_every == 0 {
-            let f = features.as_ref().ok_or_else(|| {
-                Error::invalid("timing.camera_period", "no frame before the first update")
-            })?;
-            let est = observer.estimation_error(&world.camera, &world.target, f)?;
-            if est.clamped {
-                events.estimate_clamped += 1;
-            }
+            let usable = latest.as_ref().filter(|f| t - f.taken <= max_age + 1e-12);
+            let est = match usable {
+                Some(f) => {
+                    let est =
+                        observer.estimation_error(&world.camera, &world.target, &f.features)?;
+                    if est.clamped {
+                        events.estimate_clamped += 1;
+                        events.note(format!("t = {t:.4} s: ‖e_R,ee‖ > 1 clamped (eq. 13)"));
+                    }
+                    est
+                }
+                None => {
+                    events.visual_updates_skipped += 1;
+                    events.note(format!(
+                        "t = {t:.4} s: no usable frame; visual update skipped, the observer coasts"
+                    ));
+                    crate::observer::EstimationUpdate {
+                        e_e: Vector6::zeros(),
+                        g_ee: Pose::identity(),
+                        clamped: false,
+                    }
+                }
+            };
             let g_wh = arm.forward_kinematics(&q);
             let g_ch = world.g_wc.inverse() * g_wh;
             let g_ec = control_error(&world.g_d, &g_ch, observer.estimate(), &est.g_ee);
@@ -369,8 +441,11 @@ pub fn simulate(
         if step == total_steps {
             break;
         }
-        // Plant and observer over one plant step.
-        (q, dq) = rk4_step(arm, &q, &dq, &tau, h)?;
+        // Plant (with the plant's own friction, not in the controller's model) and observer.
+        (q, dq) = match &world.friction {
+            None => rk4_step_with(arm, &q, &dq, h, |_| tau.clone())?,
+            Some(fr) => rk4_step_with(arm, &q, &dq, h, |v| &tau + fr.torque(v))?,
+        };
         check_finite(t + h, "joint state", q.iter().chain(dq.iter()))?;
         observer.propagate(&cmd.u_e, h);
         if step % report_every == 0 {
