@@ -368,6 +368,9 @@ pub struct RhcController {
     predictions: Vec<Prediction>,
 }
 
+/// A state of the OCP in physical terms: `(q, ξ, g_ec, g_ee)`.
+pub type PhysicalState = (DVector<f64>, DVector<f64>, Pose<f64>, Pose<f64>);
+
 /// The predicted horizon of one update: node times and predicted states (SPEC §8.3 model).
 #[derive(Clone, Debug)]
 pub struct Prediction {
@@ -376,7 +379,7 @@ pub struct Prediction {
     /// `Δτ = T/N`.
     pub dt: f64,
     /// Predicted `(q, ξ, g_ec, g_ee)` at nodes 0..N.
-    pub nodes: Vec<(DVector<f64>, DVector<f64>, Pose<f64>, Pose<f64>)>,
+    pub nodes: Vec<PhysicalState>,
 }
 
 impl RhcController {
