@@ -9,7 +9,9 @@
 //!
 //! The discrete problem is exactly the controller's (`Σ_i l(x_i, u_i) Δτ + ρ V(x_N)` with the
 //! group step of §8.3), solved by Newton–GMRES ([`Cgmres::solve_to_convergence`]) from Lemma 2's
-//! stabilizing law `u_k = −KNx`, `K = (ρ/2) R⁻¹`, repeated over the horizon.
+//! stabilizing law `u_k = −KNx`, `K = (ρ/2) R⁻¹`, repeated over the horizon. Where Newton stalls
+//! (long horizons), an L-BFGS descent on J_d from the same guess precedes it
+//! ([`minimise_discrete_cost`]).
 
 use crate::arm::Manipulator;
 use crate::error::Error;
@@ -25,6 +27,21 @@ use nalgebra::{DVector, Vector6};
 pub const RESIDUAL_TOLERANCE: f64 = 1e-10;
 /// Newton iterations allowed to [`solve_ocp`].
 pub const MAX_NEWTON_ITERATIONS: usize = 50;
+/// L-BFGS steps allowed to [`solve_ocp`]'s descent when Newton alone does not converge.
+pub const DESCENT_ITERATIONS: usize = 5000;
+
+/// How [`solve_ocp`] reached its solution.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum SolveMethod {
+    /// Newton–GMRES from the CLF guess.
+    Newton,
+    /// Newton–GMRES stalled; L-BFGS descent on J_d from the CLF guess, then Newton–GMRES.
+    DescentThenNewton {
+        /// L-BFGS steps taken.
+        descent_steps: usize,
+    },
+}
 
 /// An owned copy of what the visual loop hands a controller at one update
 /// ([`ControlContext`] without the borrowed model).
@@ -46,6 +63,10 @@ pub struct VisualLoopState {
     pub e_e: Vector6<f64>,
     /// The `u_c` applied just before this update.
     pub u_c_applied: Vector6<f64>,
+    /// The observer's estimate `ḡ_co` at this update.
+    pub g_co_bar: Pose<f64>,
+    /// Whether this update had a usable frame.
+    pub measured: bool,
 }
 
 impl VisualLoopState {
@@ -59,6 +80,8 @@ impl VisualLoopState {
             e_c: ctx.e_c,
             e_e: ctx.e_e,
             u_c_applied: ctx.u_c_applied,
+            g_co_bar: ctx.g_co_bar,
+            measured: ctx.measured,
         }
     }
 
@@ -74,6 +97,8 @@ impl VisualLoopState {
             e_c: self.e_c,
             e_e: self.e_e,
             u_c_applied: self.u_c_applied,
+            g_co_bar: self.g_co_bar,
+            measured: self.measured,
         }
     }
 }
@@ -183,8 +208,10 @@ pub struct OcpSolution {
     pub initial_guess_cost: f64,
     /// Final optimality residual ‖F‖.
     pub residual: f64,
-    /// Newton iterations.
+    /// Newton iterations (of the final Newton solve).
     pub iterations: usize,
+    /// How the solution was reached.
+    pub method: SolveMethod,
     /// The packed solver state `x*_0` (`[q; ξ; p_ec; quat_ec; p_ee; quat_ee]`).
     #[serde(skip)]
     pub initial_state: Vec<f64>,
@@ -235,6 +262,20 @@ pub fn solve_ocp(scenario: &Scenario, state: &VisualLoopState) -> Result<OcpSolu
 
     let report = solver
         .solve_to_convergence(state.t, &x0, RESIDUAL_TOLERANCE, MAX_NEWTON_ITERATIONS)
+        .map(|r| (r, SolveMethod::Newton))
+        .or_else(|e| {
+            // Newton's backtracking on ‖F‖ stalls for long horizons (measured: T ≥ 0.5 s at ρ = 5,
+            // T ≥ 0.7 s at ρ = 1 from paper-sim's initial state). Globalize: descend on J_d from
+            // the same guess, then polish with Newton.
+            let CgmresError::NotConverged { .. } = e else {
+                return Err(e);
+            };
+            solver.set_solution(&guess)?;
+            let steps = minimise_discrete_cost(&mut solver, state.t, &x0, DESCENT_ITERATIONS, 1e-6)?;
+            solver
+                .solve_to_convergence(state.t, &x0, RESIDUAL_TOLERANCE, MAX_NEWTON_ITERATIONS)
+                .map(|r| (r, SolveMethod::DescentThenNewton { descent_steps: steps }))
+        })
         .map_err(|e| match e {
             CgmresError::NotConverged {
                 iterations,
@@ -247,6 +288,7 @@ pub fn solve_ocp(scenario: &Scenario, state: &VisualLoopState) -> Result<OcpSolu
             )),
             other => solver_error(other),
         })?;
+    let (report, method) = report;
     let cost = solver.discrete_cost(state.t, &x0).map_err(solver_error)?;
     // Predicted states of the converged U (the residual evaluation stores them).
     solver
@@ -275,8 +317,88 @@ pub fn solve_ocp(scenario: &Scenario, state: &VisualLoopState) -> Result<OcpSolu
         initial_guess_cost,
         residual: report.residual_norm,
         iterations: report.iterations,
+        method,
         initial_state: x0,
     })
+}
+
+/// Minimises the discrete cost J_d over U by L-BFGS (memory 10, Armijo backtracking), starting
+/// from the solver's current U, until `‖F‖ < tol` or `max_steps`; leaves the best U in the
+/// solver and returns the steps taken. F is `∂J_d/∂U` up to the positive factor 1/Δτ, so it
+/// serves as the gradient. Unlike Newton on F this can only go downhill, so it reaches a local
+/// minimum rather than stalling where F_U is singular or indefinite.
+pub fn minimise_discrete_cost(
+    solver: &mut Cgmres<VisualServoOcp>,
+    t: f64,
+    x0: &[f64],
+    max_steps: usize,
+    tol: f64,
+) -> Result<usize, CgmresError> {
+    const MEMORY: usize = 10;
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let mut u = solver.solution().to_vec();
+    let mut j = solver.discrete_cost(t, x0)?;
+    let mut g = solver.evaluate_residual(t, x0)?.to_vec();
+    let mut mem: std::collections::VecDeque<(Vec<f64>, Vec<f64>)> = Default::default();
+    let mut steps = 0;
+    while steps < max_steps && dot(&g, &g).sqrt() >= tol {
+        // Two-loop recursion: d = −H g.
+        let mut d = g.clone();
+        let mut alphas = Vec::with_capacity(mem.len());
+        for (s, y) in mem.iter().rev() {
+            let a = dot(s, &d) / dot(y, s);
+            d.iter_mut().zip(y).for_each(|(di, yi)| *di -= a * yi);
+            alphas.push(a);
+        }
+        let scale = match mem.back() {
+            Some((s, y)) => dot(s, y) / dot(y, y),
+            None => 1e-3 / dot(&g, &g).sqrt(),
+        };
+        d.iter_mut().for_each(|v| *v *= scale);
+        for ((s, y), a) in mem.iter().zip(alphas.iter().rev()) {
+            let b = dot(y, &d) / dot(y, s);
+            d.iter_mut().zip(s).for_each(|(di, si)| *di += (a - b) * si);
+        }
+        d.iter_mut().for_each(|v| *v = -*v);
+        let mut slope = dot(&g, &d);
+        if slope.is_nan() || slope >= 0.0 {
+            // Not a descent direction: restart from a short steepest-descent step.
+            mem.clear();
+            let n = dot(&g, &g).sqrt();
+            d = g.iter().map(|v| -v * 1e-3 / n).collect();
+            slope = dot(&g, &d);
+        }
+        let mut step = 1.0;
+        let mut accepted = None;
+        for _ in 0..40 {
+            let un: Vec<f64> = u.iter().zip(&d).map(|(a, b)| a + step * b).collect();
+            solver.set_solution(&un)?;
+            if let Ok(jn) = solver.discrete_cost(t, x0) {
+                if jn <= j + 1e-4 * step * slope {
+                    accepted = Some((un, jn));
+                    break;
+                }
+            }
+            step *= 0.5;
+        }
+        let Some((un, jn)) = accepted else {
+            break;
+        };
+        solver.set_solution(&un)?;
+        let gn = solver.evaluate_residual(t, x0)?.to_vec();
+        let s: Vec<f64> = un.iter().zip(&u).map(|(a, b)| a - b).collect();
+        let y: Vec<f64> = gn.iter().zip(&g).map(|(a, b)| a - b).collect();
+        if dot(&s, &y) > 0.0 {
+            if mem.len() == MEMORY {
+                mem.pop_front();
+            }
+            mem.push_back((s, y));
+        }
+        (u, j, g) = (un, jn, gn);
+        steps += 1;
+    }
+    solver.set_solution(&u)?;
+    Ok(steps)
 }
 
 /// [`visual_loop_state_at`] then [`solve_ocp`]: the OCP the controller faces at time `t`.
