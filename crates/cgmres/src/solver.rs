@@ -774,6 +774,13 @@ impl<P: OcpProblem> Cgmres<P> {
         &self.core.p
     }
 
+    /// The problem, mutably: for time-varying parameters the model reads (e.g. a predicted
+    /// disturbance), set between updates. Dimensions and input bounds must not change (they were
+    /// read at construction).
+    pub fn problem_mut(&mut self) -> &mut P {
+        &mut self.core.p
+    }
+
     /// The settings.
     pub fn settings(&self) -> &Settings {
         &self.core.settings

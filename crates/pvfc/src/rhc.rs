@@ -25,6 +25,8 @@ pub struct VisualServoOcp {
     n: usize,
     g_d: Pose<f64>,
     weights: CostWeights,
+    /// Predicted target body velocity `V^b_wo` (zero: the paper's static-target model).
+    v_wo: Vector6<f64>,
     /// Fixed-size model of the planar arm (same equations, no allocation).
     planar2: Option<Planar2Problem>,
     /// Use the hand-written reverse-mode gradient of `planar2` (checked against AD).
@@ -64,9 +66,26 @@ impl VisualServoOcp {
             n,
             g_d,
             weights,
+            v_wo: Vector6::zeros(),
             hand_gradient: planar2.is_some(),
             planar2,
         })
+    }
+
+    /// Sets the predicted target body velocity `V^b_wo`, added to `V_ec` and `V_ee` over the
+    /// horizon (eq. 10, 14; SPEC §8.3). The step splits each pose update into the controlled
+    /// part (spatial, on the left) and the target's part (body, on the right):
+    /// `g ← exp(Δτ (Ad(g) V_ctrl)^) g exp(Δτ V̂_wo)` to first order in the translation.
+    pub fn set_target_velocity(&mut self, v_wo: Vector6<f64>) {
+        self.v_wo = v_wo;
+        if let Some(p) = &mut self.planar2 {
+            p.set_target_velocity(v_wo);
+        }
+    }
+
+    /// The predicted target body velocity in use.
+    pub fn target_velocity(&self) -> Vector6<f64> {
+        self.v_wo
     }
 
     /// Uses forward-mode AD for every derivative (the reference path; slow).
@@ -158,8 +177,9 @@ impl VisualServoOcp {
             + u_xi;
         let dxi = solve_spd(self.arm.mass_matrix(&v.q), rhs)?;
         let hand = Vector6::from_iterator((&jb * &dq).iter().copied());
-        let v_ec = -adjoint_inv_apply(&g_ec, &adjoint_inv_apply(&g_d, &hand));
-        let v_ee = -adjoint_inv_apply(&g_ee, &u_e);
+        let v_wo: Vector6<S> = self.v_wo.map(c::<S>);
+        let v_ec = -adjoint_inv_apply(&g_ec, &adjoint_inv_apply(&g_d, &hand)) + v_wo;
+        let v_ee = -adjoint_inv_apply(&g_ee, &u_e) + v_wo;
         Some(Rates {
             dq,
             dxi,
@@ -238,14 +258,20 @@ impl OcpProblem for VisualServoOcp {
             (o, o + 3, &v.p_ec, &v.q_ec, &r.v_ec),
             (o + 7, o + 10, &v.p_ee, &v.q_ee, &r.v_ee),
         ] {
+            // Controlled part spatially on the left, the target's V_wo in the body on the right.
             let g = Pose::new(*p, quat::to_rotation(q));
-            let s = adjoint_apply(&g, vel);
+            let v_wo: Vector6<S> = self.v_wo.map(c::<S>);
+            let s = adjoint_apply(&g, &(vel - v_wo));
             let (lin, ang) = (
                 -Vector3::new(s[0], s[1], s[2]),
                 -Vector3::new(s[3], s[4], s[5]),
             );
-            let pn = p - (lin + ang.cross(p)) * dt;
-            let qn = quat::mul(&quat::exp(&(-ang * dt)), q);
+            let pn =
+                p - (lin + ang.cross(p)) * dt + g.r * Vector3::new(v_wo[0], v_wo[1], v_wo[2]) * dt;
+            let qn = quat::mul(
+                &quat::mul(&quat::exp(&(-ang * dt)), q),
+                &quat::exp(&(Vector3::new(v_wo[3], v_wo[4], v_wo[5]) * dt)),
+            );
             for k in 0..3 {
                 x_next[po + k] = pn[k];
             }
@@ -311,6 +337,46 @@ impl OcpProblem for VisualServoOcp {
     }
 }
 
+/// Constant-velocity estimate of the target's body velocity `V^b_wo` from the visual loop's
+/// corrected pose estimates `ĝ_co = ḡ_co g_ee` (beyond the paper, which predicts with w = 0):
+/// `V̂ = log(ĝ_co(t − W)⁻¹ ĝ_co(t)) / W` over a sliding window W, exact for a constant body
+/// velocity, and averaging pixel noise over the window. With a fixed camera `V^b_co = V^b_wo`.
+#[derive(Clone, Debug)]
+pub struct TargetVelocityEstimator {
+    window: f64,
+    history: std::collections::VecDeque<(f64, Pose<f64>)>,
+}
+
+impl TargetVelocityEstimator {
+    /// An estimator over a window of `window` seconds.
+    pub fn new(window: f64) -> Self {
+        Self {
+            window,
+            history: std::collections::VecDeque::new(),
+        }
+    }
+
+    /// Adds the corrected estimate at time t and returns the velocity estimate (zero until the
+    /// history spans half a window).
+    pub fn update(&mut self, t: f64, g_co: Pose<f64>) -> Vector6<f64> {
+        self.history.push_back((t, g_co));
+        while self.history.len() > 2
+            && self
+                .history
+                .get(1)
+                .is_some_and(|(t1, _)| t - t1 >= self.window)
+        {
+            self.history.pop_front();
+        }
+        match (self.history.front(), self.history.back()) {
+            (Some((t0, g0)), Some((t1, g1))) if t1 - t0 >= 0.5 * self.window => {
+                (g0.inverse() * *g1).log() / (t1 - t0)
+            }
+            _ => Vector6::zeros(),
+        }
+    }
+}
+
 /// Settings of the receding-horizon controller.
 #[derive(Clone, Debug)]
 pub struct RhcSettings {
@@ -329,6 +395,9 @@ pub struct RhcSettings {
     pub deadline_fallback: bool,
     /// ‖F‖ above which the solution is considered diverged.
     pub residual_limit: f64,
+    /// Predict the target's motion over the horizon with a constant-velocity estimate over
+    /// this window (s); `None`: the paper's static prediction (w = 0).
+    pub target_prediction_window: Option<f64>,
 }
 
 /// Solver statistics of a run, for `summary.json`.
@@ -366,6 +435,7 @@ pub struct RhcController {
     pub log: Vec<String>,
     prediction_window: Option<(f64, f64)>,
     predictions: Vec<Prediction>,
+    target_estimator: Option<TargetVelocityEstimator>,
 }
 
 /// A state of the OCP in physical terms: `(q, ξ, g_ec, g_ee)`.
@@ -399,6 +469,7 @@ impl RhcController {
             shooting: Shooting::Single,
         };
         let solver = Cgmres::new(ocp, s).map_err(solver_error)?;
+        let settings_window = settings.target_prediction_window;
         Ok(Self {
             solver,
             settings,
@@ -409,6 +480,7 @@ impl RhcController {
             log: Vec::new(),
             prediction_window: None,
             predictions: Vec::new(),
+            target_estimator: settings_window.map(TargetVelocityEstimator::new),
         })
     }
 
@@ -496,9 +568,36 @@ impl RhcController {
                 period: scenario.timing.control_period,
                 deadline_fallback,
                 residual_limit: 1e6,
+                target_prediction_window: scenario
+                    .rhc
+                    .predict_target
+                    .then_some(scenario.rhc.prediction_window),
             },
         )
     }
+}
+
+/// Solves the OCP at `(t, x)` to ‖F‖ < 1e−10 from `guess`: Newton-GMRES directly, and if
+/// that stalls (long horizons, where the CLF-law guess is far from the optimum and `F_U` is
+/// indefinite on the way), an L-BFGS descent on the discrete cost from the same guess
+/// ([`crate::solve::minimise_discrete_cost`]), then Newton again.
+pub fn cold_start(
+    solver: &mut Cgmres<VisualServoOcp>,
+    t: f64,
+    x: &[f64],
+    guess: &[f64],
+) -> Result<cgmres::NewtonReport, CgmresError> {
+    solver.set_solution(guess)?;
+    match solver.solve_to_convergence(t, x, 1e-10, 50) {
+        Ok(rep) => return Ok(rep),
+        Err(CgmresError::NotConverged { .. }) => {}
+        Err(e) => return Err(e),
+    }
+    solver.set_solution(guess)?;
+    let steps = crate::solve::minimise_discrete_cost(solver, t, x, 3000, 1e-6)?;
+    let mut rep = solver.solve_to_convergence(t, x, 1e-10, 50)?;
+    rep.iterations += steps;
+    Ok(rep)
 }
 
 fn solver_error(e: CgmresError) -> Error {
@@ -513,6 +612,13 @@ impl Controller for RhcController {
     fn update(&mut self, ctx: &ControlContext) -> Result<Command, Error> {
         let x = self.solver_state(ctx)?;
         let n = self.solver.problem().joints();
+        let fallbacks_before = self.stats.fallbacks;
+        if let Some(est) = &mut self.target_estimator {
+            if ctx.measured {
+                let v = est.update(ctx.t, ctx.g_co_bar * ctx.g_ee);
+                self.solver.problem_mut().set_target_velocity(v);
+            }
+        }
         let nu = n + 12;
         let (u, residual, us) = if !self.initialised {
             // Cold start: the CLF law as the guess, then Newton-GMRES to convergence.
@@ -521,11 +627,7 @@ impl Controller for RhcController {
             let guess: Vec<f64> = (0..self.settings.steps)
                 .flat_map(|_| u0.iter().copied())
                 .collect();
-            self.solver.set_solution(&guess).map_err(solver_error)?;
-            let rep = self
-                .solver
-                .solve_to_convergence(ctx.t, &x, 1e-10, 50)
-                .map_err(solver_error)?;
+            let rep = cold_start(&mut self.solver, ctx.t, &x, &guess).map_err(solver_error)?;
             self.initialised = true;
             self.stats.initial_solve_iterations = rep.iterations;
             self.stats.initial_solve_us = started.elapsed().as_secs_f64() * 1e6;
@@ -583,13 +685,21 @@ impl Controller for RhcController {
             }
         }
         let rate = self.solver.solution_rate();
-        let u_c_rate = if rate.len() >= nu {
+        let fell_back = self.stats.fallbacks > fallbacks_before;
+        let u_c_rate = if rate.len() >= nu && !fell_back {
             Vector6::from_column_slice(&rate[n..n + 6])
         } else {
             Vector6::zeros()
         };
         Ok(Command {
-            u_xi: JointInput::Hold(DVector::from_column_slice(&u[..n])),
+            u_xi: JointInput::Ramp {
+                value: DVector::from_column_slice(&u[..n]),
+                rate: if rate.len() >= nu && !fell_back {
+                    DVector::from_column_slice(&rate[..n])
+                } else {
+                    DVector::zeros(n)
+                },
+            },
             u_c: Vector6::from_column_slice(&u[n..n + 6]),
             u_c_rate,
             u_e: Vector6::from_column_slice(&u[n + 6..n + 12]),
@@ -612,6 +722,7 @@ impl Controller for RhcController {
                 "kmax": self.settings.kmax,
                 "zeta": self.settings.zeta.unwrap_or(1.0 / self.settings.period),
                 "deadline_fallback": self.settings.deadline_fallback,
+                "target_prediction_window": self.settings.target_prediction_window,
             }),
         );
         if !self.log.is_empty() {

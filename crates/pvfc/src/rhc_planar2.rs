@@ -20,6 +20,7 @@ use crate::error_system::{adjoint_inv_transpose_apply, adjoint_transpose_apply};
 use crate::scalar::{c, re, Real};
 use crate::se3::{adjoint_apply, adjoint_inv_apply, quat, Pose};
 use nalgebra::{Matrix2, Matrix6x2, Vector2, Vector3, Vector6};
+use num_dual::DualSVec64;
 
 /// State dimension for n = 2.
 pub const NX: usize = 18;
@@ -38,6 +39,8 @@ pub struct Planar2Problem {
     /// The reference `g_d` (its adjoints are applied without forming 6×6 matrices).
     g_d: Pose<f64>,
     w: CostWeights,
+    /// Predicted target body velocity `V^b_wo` (zero: the paper's static-target model).
+    v_wo: Vector6<f64>,
 }
 
 /// Forward quantities of one stage.
@@ -106,7 +109,13 @@ impl Planar2Problem {
             delta,
             g_d: *g_d,
             w: w.clone(),
+            v_wo: Vector6::zeros(),
         }
+    }
+
+    /// Sets the predicted target body velocity `V^b_wo` added to `V_ec` and `V_ee` (eq. 10, 14).
+    pub fn set_target_velocity(&mut self, v_wo: Vector6<f64>) {
+        self.v_wo = v_wo;
     }
 
     /// SPEC §8.3 prediction model with w = 0, fixed size. `None` where `J_bᵀJ_b` or `M` is
@@ -188,6 +197,14 @@ impl Planar2Problem {
         })
     }
 
+    fn target_velocity<S: Real>(&self) -> (Vector3<S>, Vector3<S>) {
+        let v = self.v_wo.map(c::<S>);
+        (
+            Vector3::new(v[0], v[1], v[2]),
+            Vector3::new(v[3], v[4], v[5]),
+        )
+    }
+
     /// Continuous dynamics ẋ (used by C/GMRES for its `F_x ẋ` term).
     pub fn dynamics<S: Real>(&self, x: &[S], u: &[S], dx: &mut [S]) -> bool {
         let Some(f) = self.forward(x, u) else {
@@ -204,8 +221,16 @@ impl Planar2Problem {
             (4, 7, &f.p_ec, &f.q_ec, w_v, w_w),
             (11, 14, &f.p_ee, &f.q_ee, f.u_e_v, f.u_e_w),
         ] {
-            let pd = -(lin + ang.cross(p));
-            let qd = quat::mul(&[S::zero(), ang[0] * half, ang[1] * half, ang[2] * half], q);
+            let (vo, wo) = self.target_velocity::<S>();
+            let pd = -(lin + ang.cross(p)) + quat::to_rotation(q) * vo;
+            let ctrl = quat::mul(&[S::zero(), ang[0] * half, ang[1] * half, ang[2] * half], q);
+            let targ = quat::mul(q, &[S::zero(), -wo[0] * half, -wo[1] * half, -wo[2] * half]);
+            let qd = [
+                ctrl[0] + targ[0],
+                ctrl[1] + targ[1],
+                ctrl[2] + targ[2],
+                ctrl[3] + targ[3],
+            ];
             dx[po..po + 3].copy_from_slice(pd.as_slice());
             dx[qo..qo + 4].copy_from_slice(&qd);
         }
@@ -227,8 +252,12 @@ impl Planar2Problem {
             (4, 7, &f.p_ec, &f.q_ec, w_v, w_w),
             (11, 14, &f.p_ee, &f.q_ee, f.u_e_v, f.u_e_w),
         ] {
-            let pn = p - (lin + ang.cross(p)) * dt;
-            let qn = quat::mul(&quat::exp(&(-ang * dt)), q);
+            let (vo, wo) = self.target_velocity::<S>();
+            let pn = p - (lin + ang.cross(p)) * dt + quat::to_rotation(q) * vo * dt;
+            let qn = quat::mul(
+                &quat::mul(&quat::exp(&(-ang * dt)), q),
+                &quat::exp(&(wo * dt)),
+            );
             xn[po..po + 3].copy_from_slice(pn.as_slice());
             xn[qo..qo + 4].copy_from_slice(&qn);
         }
@@ -310,23 +339,45 @@ impl Planar2Problem {
         let mut b_m = Matrix2::zeros();
 
         // Rotations: Q⁺ = E ⊗ Q with E = exp(−Δτ ω_s); ∂/∂Q = L(E)ᵀλ, ∂/∂ω_s = −Δτ J_expᵀ R(Q)ᵀλ.
-        let rot_adjoint =
-            |q: &[f64; 4], ang: &Vector3<f64>, l: &[f64; 4], b_q: &mut [f64; 4]| -> Vector3<f64> {
-                let phi = -ang * dt;
-                let (e, coeff) = quat_exp_with_coefficients(&phi);
-                // L(E)ᵀ = L(E*) and R(Q)ᵀ = R(Q*), exactly, for any quaternions.
-                let back = quat::mul(&[e[0], -e[1], -e[2], -e[3]], l);
+        // Target part of the step: Q⁺ = E ⊗ Q ⊗ F, F = exp(Δτ ω_wo); p⁺ += Δτ R(Q) v_wo.
+        let v_wo = Vector3::new(self.v_wo[0], self.v_wo[1], self.v_wo[2]);
+        let fq = quat::exp(&(Vector3::new(self.v_wo[3], self.v_wo[4], self.v_wo[5]) * dt));
+        let moving = self.v_wo.iter().any(|v| *v != 0.0);
+        let rot_adjoint = |q: &[f64; 4],
+                           ang: &Vector3<f64>,
+                           l: &[f64; 4],
+                           l_p: &Vector3<f64>,
+                           b_q: &mut [f64; 4]|
+         -> Vector3<f64> {
+            let phi = -ang * dt;
+            let (e, coeff) = quat_exp_with_coefficients(&phi);
+            // L(E)ᵀ = L(E*) and R(Q)ᵀ = R(Q*), exactly, for any quaternions.
+            let lf = quat::mul(l, &[fq[0], -fq[1], -fq[2], -fq[3]]); // R(F)ᵀ λ
+            let back = quat::mul(&[e[0], -e[1], -e[2], -e[3]], &lf);
+            for j in 0..4 {
+                b_q[j] += back[j];
+            }
+            if moving {
+                // ∇_Q [λ_pᵀ R(Q) v_wo] Δτ, by a 4-direction dual number.
+                let qd: [DualSVec64<4>; 4] =
+                    std::array::from_fn(|j| DualSVec64::<4>::from_re(q[j]).derivative(j));
+                let rv = quat::to_rotation(&qd) * v_wo.map(DualSVec64::<4>::from);
+                let s = rv.dot(&l_p.map(DualSVec64::<4>::from));
+                let grad = s.eps.unwrap_generic(nalgebra::Const::<4>, nalgebra::U1);
                 for j in 0..4 {
-                    b_q[j] += back[j];
+                    b_q[j] += grad[j] * dt;
                 }
-                let mu = quat::mul(l, &[q[0], -q[1], -q[2], -q[3]]);
-                -quat_exp_vjp(&phi, &coeff, &mu) * dt
-            };
+            }
+            let mu = quat::mul(&lf, &[q[0], -q[1], -q[2], -q[3]]);
+            -quat_exp_vjp(&phi, &coeff, &mu) * dt
+        };
         // p⁺ = p − Δτ (lin + ang × p).
-        let b_ang_c = rot_adjoint(&f.q_ec, &w_w, &l_qc, &mut b_qc) - f.p_ec.cross(&l_pc) * dt;
+        let b_ang_c =
+            rot_adjoint(&f.q_ec, &w_w, &l_qc, &l_pc, &mut b_qc) - f.p_ec.cross(&l_pc) * dt;
         let b_lin_c = -l_pc * dt;
         b_pc += w_w.cross(&l_pc) * dt;
-        let b_ang_e = rot_adjoint(&f.q_ee, &f.u_e_w, &l_qe, &mut b_qe) - f.p_ee.cross(&l_pe) * dt;
+        let b_ang_e =
+            rot_adjoint(&f.q_ee, &f.u_e_w, &l_qe, &l_pe, &mut b_qe) - f.p_ee.cross(&l_pe) * dt;
         b_ue_v += -l_pe * dt;
         b_pe += f.u_e_w.cross(&l_pe) * dt;
         b_ue_w += b_ang_e;
@@ -487,10 +538,13 @@ mod tests {
     use cgmres::{check_derivatives, DerivativePoint, OcpProblem};
     use rand::{Rng, SeedableRng};
 
-    fn problems() -> (VisualServoOcp, VisualServoOcp, VisualServoOcp) {
+    fn problems_with(
+        v_wo: nalgebra::Vector6<f64>,
+    ) -> (VisualServoOcp, VisualServoOcp, VisualServoOcp) {
         let s = Scenario::load("paper-sim").expect("valid");
         let w = s.world().expect("valid");
-        let fast = VisualServoOcp::new(w.arm.clone(), w.g_d, s.weights.clone()).expect("valid");
+        let mut fast = VisualServoOcp::new(w.arm.clone(), w.g_d, s.weights.clone()).expect("valid");
+        fast.set_target_velocity(v_wo);
         let ad = fast.clone().with_automatic_derivatives();
         let generic = fast.clone().without_specialisation();
         (fast, ad, generic)
@@ -520,7 +574,16 @@ mod tests {
 
     #[test]
     fn specialised_model_equals_general_model() {
-        let (fast, _, generic) = problems();
+        for v_wo in [
+            nalgebra::Vector6::zeros(),
+            nalgebra::Vector6::new(0.1, -0.2, 0.05, 0.3, -0.1, 0.4),
+        ] {
+            specialised_equals_general(v_wo);
+        }
+    }
+
+    fn specialised_equals_general(v_wo: nalgebra::Vector6<f64>) {
+        let (fast, _, generic) = problems_with(v_wo);
         let mut rng = rand::rngs::StdRng::seed_from_u64(3);
         for _ in 0..200 {
             let (x, u, _) = random_point(&mut rng, true);
@@ -562,7 +625,16 @@ mod tests {
 
     #[test]
     fn hand_written_gradient_matches_automatic_differentiation() {
-        let (fast, _, _) = problems();
+        for v_wo in [
+            nalgebra::Vector6::zeros(),
+            nalgebra::Vector6::new(0.1, -0.2, 0.05, 0.3, -0.1, 0.4),
+        ] {
+            gradient_matches(v_wo);
+        }
+    }
+
+    fn gradient_matches(v_wo: nalgebra::Vector6<f64>) {
+        let (fast, _, _) = problems_with(v_wo);
         let mut rng = rand::rngs::StdRng::seed_from_u64(5);
         let data: Vec<_> = (0..100)
             .map(|i| random_point(&mut rng, i % 2 == 0))

@@ -231,6 +231,17 @@ pub struct RhcSpec {
     /// Continuation gain ζ (default 1/Δt).
     #[serde(default)]
     pub zeta: Option<f64>,
+    /// Predict the target's motion over the horizon from the observer's history (beyond the
+    /// paper, which predicts a static target).
+    #[serde(default)]
+    pub predict_target: bool,
+    /// Window of the constant-velocity target estimate (s).
+    #[serde(default = "default_prediction_window")]
+    pub prediction_window: f64,
+}
+
+fn default_prediction_window() -> f64 {
+    0.1
 }
 
 impl Default for RhcSpec {
@@ -240,6 +251,8 @@ impl Default for RhcSpec {
             steps: 20,
             kmax: 10,
             zeta: None,
+            predict_target: false,
+            prediction_window: default_prediction_window(),
         }
     }
 }
@@ -416,6 +429,7 @@ impl Scenario {
         if let Some(z) = r.zeta {
             positive("rhc.zeta", z)?;
         }
+        positive("rhc.prediction_window", r.prediction_window)?;
         if !(self.noise.pixel_sigma.is_finite() && self.noise.pixel_sigma >= 0.0) {
             return Err(Error::invalid("noise.pixel_sigma", "must be non-negative"));
         }

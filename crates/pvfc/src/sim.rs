@@ -8,9 +8,15 @@
 //! - **Controller update** (every `control_period`): the visual loop computes `e_e` from the
 //!   most recent frame and the current estimate `ḡ_co` (eq. 9, 13), the control error `e_c`
 //!   from eq. (12), then asks the controller for `u_c`, its rate `u̇_c`, `u_e` and `u_ξ`.
+//! - **Between frames** (the camera may be slower than the controller): a frame is used for the
+//!   visual correction (9) once, at the first update after it becomes available; later updates
+//!   on the same frame carry the error it measured along the observer's own motion,
+//!   `g_ee(t) = ḡ_co(t)⁻¹ ḡ_co(t_m) g_ee(t_m)` (the static-target model), instead of comparing
+//!   an old image with a newer estimate. A frame older than `timing.max_frame_age` is not used:
+//!   the visual update is skipped (`e_e = 0`) and counted.
 //! - **Between updates**: `u_e` is held and the observer integrates (7) exactly every plant
-//!   step; `u_c` is extrapolated to first order, `u_c(t) = u_c(t_k) + u̇_c (t − t_k)`, and
-//!   `e_c` is held.
+//!   step; `u_c` (and, for the receding-horizon controller, `u_ξ`) is extrapolated to first
+//!   order, `u(t) = u(t_k) + u̇ (t − t_k)`, and `e_c` is held.
 //! - **Servo** (every `servo_period`): `q̇_d = J_b†(q) Ad(g_d) u_c(t)`,
 //!   `q̈_d = d/dt q̇_d` along `(q̇, u̇_c)` (exact, see [`reference_acceleration`]),
 //!   `ξ = q̇ − q̇_d`, and the torque law (16); a passivity controller's `u_ξ = −K_ξ ξ` is
@@ -48,6 +54,10 @@ pub struct ControlContext<'a> {
     pub e_e: Vector6<f64>,
     /// The `u_c` applied just before this update (its first-order extrapolation to now).
     pub u_c_applied: Vector6<f64>,
+    /// The observer's estimate `ḡ_co` at this update (before its correction).
+    pub g_co_bar: Pose<f64>,
+    /// Whether this update had a usable frame (false: the visual update was skipped).
+    pub measured: bool,
 }
 
 /// How the joint-level input `u_ξ` is produced between updates.
@@ -57,6 +67,14 @@ pub enum JointInput {
     Feedback(DVector<f64>),
     /// A value held until the next update.
     Hold(DVector<f64>),
+    /// A first-order hold `u_ξ(t) = value + rate (t − t_k)` until the next update (the receding
+    /// horizon controller passes the continuation's own rate U̇).
+    Ramp {
+        /// `u_ξ(t_k)`.
+        value: DVector<f64>,
+        /// `u̇_ξ`.
+        rate: DVector<f64>,
+    },
 }
 
 /// A controller's command, held until its next update.
@@ -208,6 +226,14 @@ impl EventCounts {
     }
 }
 
+/// The last visual correction: which frame, the estimate then, and the error it measured.
+#[derive(Clone, Debug)]
+struct Measured {
+    taken: f64,
+    g_co_bar: Pose<f64>,
+    g_ee: Pose<f64>,
+}
+
 /// A camera frame: features taken at `t`, usable from `t + latency`.
 #[derive(Clone, Debug)]
 struct Frame {
@@ -265,6 +291,7 @@ pub fn simulate(
     let mut observer = VisualMotionObserver::new(world.g_co_bar0);
     let mut frames: std::collections::VecDeque<Frame> = std::collections::VecDeque::new();
     let mut latest: Option<Frame> = None;
+    let mut measured: Option<Measured> = None;
     let mut next_frame_time = 0.0;
     let max_age = timing.max_frame_age.unwrap_or(2.5 * timing.camera_period);
     let mut command: Option<Command> = None;
@@ -326,14 +353,33 @@ pub fn simulate(
         if step % control_every == 0 {
             let usable = latest.as_ref().filter(|f| t - f.taken <= max_age + 1e-12);
             let est = match usable {
-                Some(f) => {
+                // A new frame: the visual correction, eq. (9) and (13).
+                Some(f) if measured.as_ref().is_none_or(|m| m.taken != f.taken) => {
                     let est =
                         observer.estimation_error(&world.camera, &world.target, &f.features)?;
                     if est.clamped {
                         events.estimate_clamped += 1;
                         events.note(format!("t = {t:.4} s: ‖e_R,ee‖ > 1 clamped (eq. 13)"));
                     }
+                    measured = Some(Measured {
+                        taken: f.taken,
+                        g_co_bar: *observer.estimate(),
+                        g_ee: est.g_ee,
+                    });
                     est
+                }
+                // The same frame again: the error it measured, carried along the observer's own
+                // motion since then (static-target model): g_ee(t) = ḡ(t)⁻¹ ḡ(t_m) g_ee(t_m).
+                Some(_) => {
+                    let m = measured
+                        .as_ref()
+                        .ok_or_else(|| Error::invalid("timing", "internal: no measurement"))?;
+                    let g_ee = observer.estimate().inverse() * m.g_co_bar * m.g_ee;
+                    crate::observer::EstimationUpdate {
+                        e_e: error_vector(&g_ee),
+                        g_ee,
+                        clamped: false,
+                    }
                 }
                 None => {
                     events.visual_updates_skipped += 1;
@@ -365,6 +411,8 @@ pub fn simulate(
                 e_c,
                 e_e: est.e_e,
                 u_c_applied,
+                g_co_bar: *observer.estimate(),
+                measured: usable.is_some(),
             };
             let cmd = controller.update(&ctx)?;
             check_finite(
@@ -397,6 +445,7 @@ pub fn simulate(
             let u_xi = match &cmd.u_xi {
                 JointInput::Feedback(k) => -xi.component_mul(k),
                 JointInput::Hold(v) => v.clone(),
+                JointInput::Ramp { value, rate } => value + rate * (t - command_time),
             };
             tau = torque_law(arm, &q, &dq, &reference, &world.g_d, &e_c_held, &u_xi);
             check_finite(t, "torque", tau.iter())?;
@@ -443,9 +492,19 @@ pub fn simulate(
         }
         // Plant (with the plant's own friction, not in the controller's model) and observer.
         (q, dq) = match &world.friction {
-            None => rk4_step_with(arm, &q, &dq, h, |_| tau.clone())?,
-            Some(fr) => rk4_step_with(arm, &q, &dq, h, |v| &tau + fr.torque(v))?,
-        };
+            None => rk4_step_with(arm, &q, &dq, h, |_| tau.clone()),
+            Some(fr) => rk4_step_with(arm, &q, &dq, h, |v| &tau + fr.torque(v)),
+        }
+        .map_err(|e| match e {
+            // Inside an RK4 stage of a blown-up run M(q) is evaluated at non-finite q.
+            Error::SingularInertia if !tau.iter().chain(dq.iter()).all(|v| v.abs() < 1e12) => {
+                Error::Diverged {
+                    t,
+                    what: "joint state".into(),
+                }
+            }
+            e => e,
+        })?;
         check_finite(t + h, "joint state", q.iter().chain(dq.iter()))?;
         observer.propagate(&cmd.u_e, h);
         if step % report_every == 0 {

@@ -75,6 +75,7 @@ fn solver_failure_falls_back_to_the_clf_law_and_recovers() {
             period: 0.001,
             deadline_fallback: false,
             residual_limit: 1e-30,
+            target_prediction_window: None,
         },
     )
     .expect("valid");

@@ -1,0 +1,148 @@
+//! The moving-target experiment in simulation (SPEC §9.3): tracking, friction, multi-rate
+//! timing, faults, and the target-motion prediction.
+
+use pvfc::rhc::RhcController;
+use pvfc::scenario::{Scenario, TargetMotion};
+use pvfc::sim::{integral_cost, simulate, PassivityController, Record, RunResult};
+
+fn scenario() -> Scenario {
+    Scenario::load("paper-experiment").expect("embedded scenario")
+}
+
+fn run_rhc(s: &Scenario) -> (RunResult, pvfc::rhc::SolverStats) {
+    let mut c = RhcController::from_scenario(s, false).expect("valid");
+    let r = simulate(s, &mut c, |_| {}).expect("runs");
+    (r, c.stats())
+}
+
+fn position_error(r: &Record) -> f64 {
+    (r.e_r[0].powi(2) + r.e_r[1].powi(2) + r.e_r[2].powi(2)).sqrt()
+}
+
+fn max_error(run: &RunResult, t0: f64, t1: f64) -> f64 {
+    run.records
+        .iter()
+        .filter(|r| (t0..t1).contains(&r.t))
+        .map(position_error)
+        .fold(0.0, f64::max)
+}
+
+fn error_at(run: &RunResult, t: f64) -> f64 {
+    run.records
+        .iter()
+        .rev()
+        .find(|r| r.t <= t)
+        .map(position_error)
+        .unwrap_or(f64::NAN)
+}
+
+#[test]
+fn arm_tracks_the_moving_target_and_settles_after_each_motion() {
+    let s = scenario();
+    let (run, stats) = run_rhc(&s);
+    assert_eq!(run.events.control_updates, 893, "5 s / 5.6 ms updates");
+    assert_eq!(run.events.camera_frames, 301, "60 frames/s for 5 s");
+    assert_eq!(stats.fallbacks, 0);
+    // Bounded during the motions (measured ≈ 7 mm; the target moves ≈ 70 mm in 0.85 s).
+    for (a, b) in [(0.0, 0.85), (2.15, 3.4)] {
+        let m = max_error(&run, a, b);
+        assert!(
+            m < 0.012,
+            "position error up to {m} m while the target moves in [{a}, {b})"
+        );
+    }
+    // Settles while the target rests: well below the error during the motion.
+    for (moving, rest_end) in [((0.0, 0.85), 2.15), ((2.15, 3.4), 5.0)] {
+        let during = max_error(&run, moving.0, moving.1);
+        let settled = error_at(&run, rest_end - 1e-9);
+        assert!(
+            settled < 0.15 * during,
+            "error {settled} at {rest_end} s vs {during} during the motion"
+        );
+    }
+    let j = integral_cost(&run.records, 5.0);
+    let mut p = PassivityController::new(s.passivity.clone());
+    let base = simulate(&s, &mut p, |_| {}).expect("runs");
+    assert!(
+        j < integral_cost(&base.records, 5.0),
+        "RHC J_I {j} vs passivity"
+    );
+}
+
+#[test]
+fn friction_leaves_a_small_steady_state_error() {
+    let s = scenario();
+    let (with, _) = run_rhc(&s);
+    let mut frictionless = s.clone();
+    frictionless.friction = None;
+    let (ideal, _) = run_rhc(&frictionless);
+    // At the end of the final rest (1.6 s after the second motion).
+    let e = |r: &RunResult| error_at(r, 5.0 - 1e-9);
+    assert!(
+        e(&with) > e(&ideal),
+        "friction should leave an error: {} vs {} without",
+        e(&with),
+        e(&ideal)
+    );
+    assert!(e(&with) < 2e-3, "but a small one: {} m", e(&with));
+}
+
+#[test]
+fn lost_and_late_frames_are_counted_and_the_run_goes_on() {
+    let mut s = scenario();
+    s.noise.frame_drop_rate = 0.3;
+    s.timing.camera_latency = 0.005;
+    let (run, _) = run_rhc(&s);
+    let ev = &run.events;
+    assert!(ev.frames_dropped > 50, "{ev:?}");
+    assert!(ev.visual_updates_skipped > 0, "{ev:?}");
+    assert!(!ev.log.is_empty());
+    assert!(
+        max_error(&run, 0.0, 5.0) < 0.02,
+        "still tracks: {}",
+        max_error(&run, 0.0, 5.0)
+    );
+}
+
+#[test]
+fn predicting_the_target_motion_reduces_the_tracking_error() {
+    let s = scenario();
+    let (paper, _) = run_rhc(&s);
+    let mut pred = s.clone();
+    pred.rhc.predict_target = true;
+    let (with, _) = run_rhc(&pred);
+    let (a, b) = (max_error(&paper, 0.0, 0.85), max_error(&with, 0.0, 0.85));
+    assert!(
+        b < 0.95 * a,
+        "max error during the first motion: {b} with prediction vs {a} without"
+    );
+}
+
+#[test]
+fn a_target_leaving_the_image_is_counted_and_the_run_goes_on() {
+    let mut s = scenario();
+    // Push the target out of view during the first rest: q_ref = (2.5, −2.5) puts it 0.33 m
+    // beside the camera's axis (the image covers ±0.32 m at 1 m). The simulator's fault
+    // handling does not depend on the controller; the passivity law is used because the
+    // receding-horizon controller does not survive so fast a target (see the issue notes).
+    if let Some(TargetMotion::JointPath { q, .. }) = &mut s.target.motion {
+        q[1] = vec![2.5, -2.5];
+        q[2] = vec![2.5, -2.5];
+    }
+    let mut c = PassivityController::new(s.passivity.clone());
+    let run = simulate(&s, &mut c, |_| {}).expect("runs");
+    let ev = &run.events;
+    assert!(ev.frames_out_of_view > 0, "{ev:?}");
+    assert!(ev.visual_updates_skipped > 0, "{ev:?}");
+    assert!(
+        ev.log.iter().any(|l| l.contains("outside the image")),
+        "{:?}",
+        ev.log
+    );
+    let last = run.records.last().expect("records");
+    assert!((last.t - 5.0).abs() < 1e-9, "the run completes");
+    assert!(last.q.iter().all(|v| v.is_finite()));
+    // Once the target is back in view and at rest, the arm recovers.
+    let e = error_at(&run, 5.0 - 1e-9);
+    assert!(e < 0.01, "error {e} at the end");
+}
