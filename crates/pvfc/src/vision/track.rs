@@ -1,0 +1,256 @@
+//! Tracking a recorded image sequence: a folder of PNG frames through detection,
+//! correspondence and the visual motion observer (SPEC §4), with a CSV of the estimates and
+//! annotated frames for inspection.
+//!
+//! Per frame, in file-name order: detect blobs, assign them (acquisition on the first frame, then
+//! gated tracking against `f̄`), and if that succeeds update the observer: `e_e = J†(ḡ_co)(f − f̄)`
+//! (eq. 9), then `ḡ_co ← ḡ_co exp(K_e e_e Δt)` (eq. 7 with the estimation part `u_e = K_e e_e` of
+//! the passivity law (20)), with `K_e` the scenario's `passivity.k_e` and `Δt` its
+//! `timing.camera_period`. There is no controller and no motion model: between frames the
+//! estimate is held, so the sequence should show a static target (or one moving slowly compared
+//! with the observer's rate `K_e`). A frame whose features cannot be formed is skipped: the
+//! estimate is kept and the reason recorded.
+//!
+//! With paper-sim's values (`K_e = 1`, `Δt = 1 ms`) the estimate moves by 0.1 % of its error per
+//! frame (a time constant of 1000 frames); to converge within tens of frames raise `K_e Δt`
+//! towards 0.5 (it must stay below 2 for the discrete update to converge).
+
+use super::correspond::{CorrespondenceSettings, FeatureTracker, VisionFailure};
+use super::detect::{detect_blobs, Blob, DetectSettings};
+use super::VisionError;
+use crate::camera::Camera;
+use crate::observer::VisualMotionObserver;
+use crate::scenario::Scenario;
+use crate::se3::Pose;
+use image::{GrayImage, Rgb, RgbImage};
+use nalgebra::{DVector, Vector3, Vector6};
+use std::path::{Path, PathBuf};
+
+/// Settings of [`track_frames_with`].
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TrackSettings {
+    /// Detector settings.
+    pub detect: DetectSettings,
+    /// Correspondence settings.
+    pub correspond: CorrespondenceSettings,
+}
+
+/// Why a frame gave no observer update.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SkipReason {
+    /// The blobs could not be assigned to the model points.
+    Vision(VisionFailure),
+    /// The observer could not use the features (rank-deficient Jacobian, point behind the
+    /// camera at the estimate, …).
+    Observer(String),
+}
+
+/// Outcome of one frame.
+#[derive(Clone, Debug, PartialEq)]
+pub enum TrackStatus {
+    /// The observer was updated from this frame.
+    Ok,
+    /// The frame was skipped; the estimate was held.
+    Skipped(SkipReason),
+}
+
+impl TrackStatus {
+    /// `ok`, or `skipped:<code>` (see [`VisionFailure::code`]), or `skipped:observer`.
+    pub fn code(&self) -> String {
+        match self {
+            TrackStatus::Ok => "ok".into(),
+            TrackStatus::Skipped(SkipReason::Vision(f)) => format!("skipped:{}", f.code()),
+            TrackStatus::Skipped(SkipReason::Observer(_)) => "skipped:observer".into(),
+        }
+    }
+}
+
+/// One row of the tracking log.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackRow {
+    /// File name of the frame.
+    pub frame: String,
+    /// Whether the observer was updated.
+    pub status: TrackStatus,
+    /// Blobs the detector accepted.
+    pub blobs: usize,
+    /// The estimate `ḡ_co` after this frame.
+    pub estimate: Pose<f64>,
+}
+
+impl TrackRow {
+    /// `p̄_co` (m).
+    pub fn position(&self) -> Vector3<f64> {
+        self.estimate.p
+    }
+
+    /// Rotation vector of `R̄_co` (rad).
+    pub fn rotation_vector(&self) -> Vector3<f64> {
+        self.estimate.rotvec()
+    }
+}
+
+/// PNG files of a directory, sorted by file name.
+fn png_frames(dir: &Path) -> Result<Vec<PathBuf>, VisionError> {
+    let mut frames: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| VisionError::io(dir, e))?
+        .filter_map(|entry| entry.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.is_file()
+                && p.extension()
+                    .and_then(|x| x.to_str())
+                    .is_some_and(|x| x.eq_ignore_ascii_case("png"))
+        })
+        .collect();
+    frames.sort_by(|a, b| a.file_name().cmp(&b.file_name()));
+    if frames.is_empty() {
+        return Err(VisionError::NoFrames {
+            dir: dir.display().to_string(),
+        });
+    }
+    Ok(frames)
+}
+
+/// [`track_frames_with`] with default detector and correspondence settings.
+pub fn track_frames(dir: &Path, scenario: &Scenario) -> Result<Vec<TrackRow>, VisionError> {
+    track_frames_with(dir, scenario, &TrackSettings::default())
+}
+
+/// Runs detection, correspondence and the observer over the PNG frames of `dir` (see the module
+/// docs), starting from the scenario's initial estimate `ḡ_co(0)`. Frames must have the
+/// scenario camera's image size. Errors are for unreadable files and an invalid scenario;
+/// frames that give no features are rows with [`TrackStatus::Skipped`].
+pub fn track_frames_with(
+    dir: &Path,
+    scenario: &Scenario,
+    settings: &TrackSettings,
+) -> Result<Vec<TrackRow>, VisionError> {
+    let world = scenario.world()?;
+    let (camera, target) = (&world.camera, &world.target);
+    let k_e = scenario.passivity.k_e;
+    let dt = scenario.timing.camera_period;
+    let mut observer = VisualMotionObserver::new(world.g_co_bar0);
+    let mut tracker = FeatureTracker::new(settings.correspond.clone());
+    let mut rows = Vec::new();
+    for path in png_frames(dir)? {
+        let image = image::open(&path)
+            .map_err(|e| VisionError::image(&path, e))?
+            .to_luma8();
+        if image.dimensions() != (camera.image_size[0], camera.image_size[1]) {
+            return Err(VisionError::image(
+                &path,
+                format!(
+                    "is {}×{} px, the scenario's camera is {}×{}",
+                    image.width(),
+                    image.height(),
+                    camera.image_size[0],
+                    camera.image_size[1]
+                ),
+            ));
+        }
+        let detection = detect_blobs(&image, &settings.detect);
+        let predicted = observer.predicted_features(camera, target).ok();
+        let status = match tracker.assign(&detection.blobs, predicted.as_ref(), camera, target) {
+            Err(failure) => TrackStatus::Skipped(SkipReason::Vision(failure)),
+            Ok(measurement) => {
+                match observer.estimation_error(camera, target, &measurement.features) {
+                    Err(e) => TrackStatus::Skipped(SkipReason::Observer(e.to_string())),
+                    Ok(update) => {
+                        // (20) u_e = K_e e_e, then (7) over one frame period.
+                        let u_e = Vector6::from_fn(|i, _| k_e[i] * update.e_e[i]);
+                        observer.propagate(&u_e, dt);
+                        TrackStatus::Ok
+                    }
+                }
+            }
+        };
+        rows.push(TrackRow {
+            frame: path
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+            status,
+            blobs: detection.blobs.len(),
+            estimate: *observer.estimate(),
+        });
+    }
+    Ok(rows)
+}
+
+/// Writes the tracking log as CSV with columns `frame, status, p_x, p_y, p_z, r_x, r_y, r_z`
+/// (position of `ḡ_co` in m, rotation vector in rad).
+pub fn write_track_csv(path: &Path, rows: &[TrackRow]) -> Result<(), VisionError> {
+    let mut w = csv::Writer::from_path(path).map_err(|e| VisionError::io(path, e))?;
+    w.write_record(["frame", "status", "p_x", "p_y", "p_z", "r_x", "r_y", "r_z"])
+        .map_err(|e| VisionError::io(path, e))?;
+    for row in rows {
+        let (p, r) = (row.position(), row.rotation_vector());
+        let mut record = vec![row.frame.clone(), row.status.code()];
+        record.extend(p.iter().chain(r.iter()).map(|v| format!("{v:.9}")));
+        w.write_record(&record)
+            .map_err(|e| VisionError::io(path, e))?;
+    }
+    w.flush().map_err(|e| VisionError::io(path, e))
+}
+
+/// Pixel coordinates of image-coordinate features `f` (2m entries): `f_i + principal point`.
+pub fn features_to_pixels(camera: &Camera, features: &DVector<f64>) -> Vec<[f64; 2]> {
+    (0..features.len() / 2)
+        .map(|i| camera.to_pixel([features[2 * i], features[2 * i + 1]]))
+        .collect()
+}
+
+/// Draws a cross of half-size `arm` px centred on the pixel containing `q`.
+fn draw_cross(img: &mut RgbImage, q: [f64; 2], arm: i64, colour: Rgb<u8>, diagonal: bool) {
+    let (w, h) = (img.width() as i64, img.height() as i64);
+    let (cu, cv) = (q[0].floor() as i64, q[1].floor() as i64);
+    for k in -arm..=arm {
+        let points = if diagonal {
+            [(cu + k, cv + k), (cu + k, cv - k)]
+        } else {
+            [(cu + k, cv), (cu, cv + k)]
+        };
+        for (u, v) in points {
+            if (0..w).contains(&u) && (0..h).contains(&v) {
+                img.put_pixel(u as u32, v as u32, colour);
+            }
+        }
+    }
+}
+
+/// Writes `image` as an RGB PNG with each blob's centroid marked by a red `+` and its bounding
+/// box in green, and each predicted feature (pixel coordinates, e.g. from
+/// [`features_to_pixels`]) by a blue `×`.
+pub fn save_frame_with_detections(
+    path: &Path,
+    image: &GrayImage,
+    blobs: &[Blob],
+    predicted: &[[f64; 2]],
+) -> Result<(), VisionError> {
+    if image.width() == 0 || image.height() == 0 {
+        return Err(VisionError::image(path, "the frame is empty"));
+    }
+    let mut rgb = RgbImage::from_fn(image.width(), image.height(), |u, v| {
+        let g = image.get_pixel(u, v)[0];
+        Rgb([g, g, g])
+    });
+    for b in blobs {
+        let [u0, v0, u1, v1] = b.bbox;
+        let green = Rgb([0, 200, 0]);
+        for u in u0.saturating_sub(1)..=(u1 + 1).min(image.width() - 1) {
+            for v in [v0.saturating_sub(1), (v1 + 1).min(image.height() - 1)] {
+                rgb.put_pixel(u, v, green);
+            }
+        }
+        for v in v0.saturating_sub(1)..=(v1 + 1).min(image.height() - 1) {
+            for u in [u0.saturating_sub(1), (u1 + 1).min(image.width() - 1)] {
+                rgb.put_pixel(u, v, green);
+            }
+        }
+        draw_cross(&mut rgb, b.centroid, 3, Rgb([255, 0, 0]), false);
+    }
+    for &q in predicted {
+        draw_cross(&mut rgb, q, 4, Rgb([0, 80, 255]), true);
+    }
+    rgb.save(path).map_err(|e| VisionError::image(path, e))
+}
