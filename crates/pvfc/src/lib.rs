@@ -20,6 +20,7 @@
 
 pub mod arm;
 pub mod camera;
+pub mod chain;
 pub mod error;
 pub mod error_system;
 pub mod observer;
@@ -35,5 +36,6 @@ pub mod se3;
 pub mod sim;
 pub mod solve;
 pub mod torque;
+pub mod vision;
 
 pub use error::Error;

@@ -159,13 +159,15 @@ impl DhLink {
         let inertia = match self.inertia.as_slice() {
             &[xx, yy, zz] => Matrix3::from_diagonal(&Vector3::new(xx, yy, zz)),
             &[xx, yy, zz, xy, yz, xz] => Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz),
-            other => return Err(ChainError::Invalid {
-                field: Self::field(i, "inertia"),
-                message: format!(
+            other => {
+                return Err(ChainError::Invalid {
+                    field: Self::field(i, "inertia"),
+                    message: format!(
                     "expected 3 values [Ixx, Iyy, Izz] or 6 [Ixx, Iyy, Izz, Ixy, Iyz, Ixz], got {}",
                     other.len()
                 ),
-            }),
+                })
+            }
         };
         let body = RigidInertia {
             mass: self.mass,
