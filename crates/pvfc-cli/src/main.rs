@@ -61,6 +61,17 @@ enum ReproduceTarget {
         #[arg(long)]
         quick: bool,
     },
+    /// §4.2's moving-target experiment in simulation: fig9 (hand vs target), fig10 (p_wh,y
+    /// from 3.5 to 3.6 s with each update's prediction) and table2 (J_I for T = 5.6 ms · k,
+    /// N = k, k = 1 … 10, the passivity law, longer horizons and the target prediction).
+    PaperExperiment {
+        /// Output directory.
+        #[arg(long, default_value = "out/paper-experiment")]
+        out: PathBuf,
+        /// Smoke test: 0.5 s runs instead of 5 s (no Fig. 10).
+        #[arg(long)]
+        quick: bool,
+    },
 }
 
 #[derive(clap::Args)]
@@ -171,6 +182,9 @@ fn run() -> Result<()> {
         Command::Reproduce {
             target: ReproduceTarget::PaperSim { out, quick },
         } => reproduce_paper_sim(&out, quick),
+        Command::Reproduce {
+            target: ReproduceTarget::PaperExperiment { out, quick },
+        } => reproduce_paper_experiment(&out, quick),
         Command::Scenarios => {
             for (name, text) in EMBEDDED {
                 let s = Scenario::from_toml(text, name)?;
@@ -314,6 +328,28 @@ fn solve_command(args: &SolveArgs) -> Result<()> {
         )
     })?;
     println!("{}", serde_json::to_string_pretty(&solution)?);
+    Ok(())
+}
+
+fn reproduce_paper_experiment(out: &Path, quick: bool) -> Result<()> {
+    let pb = ProgressBar::new(0);
+    pb.set_style(
+        ProgressStyle::with_template("table 2 [{bar:40}] {pos}/{len} runs {elapsed_precise}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    let report = pvfc::reproduce_experiment::paper_experiment(out, quick, &|done, total| {
+        pb.set_length(total as u64);
+        pb.set_position(done as u64);
+    });
+    pb.finish_and_clear();
+    let report = report.context("reproducing paper-experiment")?;
+    for f in &report.findings {
+        println!("{f}");
+    }
+    for f in &report.files {
+        println!("wrote {}", f.display());
+    }
     Ok(())
 }
 

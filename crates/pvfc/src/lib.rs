@@ -28,6 +28,7 @@ pub mod output;
 pub mod passivity;
 pub mod plot;
 pub mod reproduce;
+pub mod reproduce_experiment;
 pub mod rhc;
 pub mod rhc_planar2;
 pub mod scalar;
