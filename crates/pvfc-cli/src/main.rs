@@ -33,11 +33,47 @@ enum Command {
     },
     /// List the embedded scenarios.
     Scenarios,
+    /// Robot model utilities.
+    Robot {
+        #[command(subcommand)]
+        command: RobotCommand,
+    },
+    /// Run the dot detector and the visual motion observer (no arm) over a folder of PNG frames
+    /// and write the estimated ḡ_co per frame to CSV.
+    Track(TrackArgs),
     /// Scenario utilities.
     Scenario {
         #[command(subcommand)]
         command: ScenarioCommand,
     },
+}
+
+#[derive(Subcommand)]
+enum RobotCommand {
+    /// Print M(q), g(q), C(q, q̇)q̇ and the hand pose of a model as JSON.
+    Show {
+        /// A shipped model (puma560, ur5, planar2) or a URDF file.
+        model: String,
+        /// Joint angles, comma-separated (default: zeros).
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+        q: Option<Vec<f64>>,
+        /// Joint velocities, comma-separated (default: zeros).
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+        dq: Option<Vec<f64>>,
+    },
+}
+
+#[derive(clap::Args)]
+struct TrackArgs {
+    /// Folder of PNG frames (read in name order).
+    #[arg(long)]
+    frames: PathBuf,
+    /// Scenario giving the camera, the target and the initial estimate.
+    #[arg(long, default_value = "paper-sim")]
+    scenario: String,
+    /// Output CSV.
+    #[arg(long, default_value = "out/track.csv")]
+    out: PathBuf,
 }
 
 #[derive(Subcommand)]
@@ -185,6 +221,10 @@ fn run() -> Result<()> {
         Command::Reproduce {
             target: ReproduceTarget::PaperExperiment { out, quick },
         } => reproduce_paper_experiment(&out, quick),
+        Command::Robot {
+            command: RobotCommand::Show { model, q, dq },
+        } => robot_show(&model, q, dq),
+        Command::Track(args) => track_command(&args),
         Command::Scenarios => {
             for (name, text) in EMBEDDED {
                 let s = Scenario::from_toml(text, name)?;
@@ -328,6 +368,74 @@ fn solve_command(args: &SolveArgs) -> Result<()> {
         )
     })?;
     println!("{}", serde_json::to_string_pretty(&solution)?);
+    Ok(())
+}
+
+fn robot_show(model: &str, q: Option<Vec<f64>>, dq: Option<Vec<f64>>) -> Result<()> {
+    use pvfc::arm::Manipulator;
+    use pvfc::chain::{shipped, SerialChain};
+    let chain = if Path::new(model).is_file() {
+        SerialChain::from_urdf_file(model).with_context(|| format!("loading URDF `{model}`"))?
+    } else {
+        shipped(model).with_context(|| format!("model `{model}`"))?
+    };
+    let n = chain.dof();
+    let vec_of = |v: Option<Vec<f64>>, flag: &str| -> Result<nalgebra::DVector<f64>> {
+        let v = v.unwrap_or_else(|| vec![0.0; n]);
+        if v.len() != n {
+            bail!(
+                "--{flag} needs {n} comma-separated values for `{model}`, got {}",
+                v.len()
+            );
+        }
+        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+            bail!("--{flag}[{i}] is not a finite number");
+        }
+        Ok(nalgebra::DVector::from_vec(v))
+    };
+    let q = vec_of(q, "q")?;
+    let dq = vec_of(dq, "dq")?;
+    let m = chain.mass_matrix(&q);
+    let rows = |a: &nalgebra::DMatrix<f64>| -> Vec<Vec<f64>> {
+        a.row_iter().map(|r| r.iter().copied().collect()).collect()
+    };
+    let hand = chain.forward_kinematics(&q).to_homogeneous();
+    let hand_rows: Vec<Vec<f64>> = hand
+        .row_iter()
+        .map(|r| r.iter().copied().collect())
+        .collect();
+    let out = serde_json::json!({
+        "model": model,
+        "dof": n,
+        "q": q.as_slice(),
+        "dq": dq.as_slice(),
+        "mass_matrix": rows(&m),
+        "gravity": chain.gravity_torque(&q).as_slice(),
+        "coriolis_times_dq": (chain.coriolis_matrix(&q, &dq) * &dq).as_slice(),
+        "hand_pose": hand_rows,
+    });
+    println!("{}", serde_json::to_string_pretty(&out)?);
+    Ok(())
+}
+
+fn track_command(args: &TrackArgs) -> Result<()> {
+    let scenario = load_scenario(&args.scenario, None, &RhcArgs::default())?;
+    let rows = pvfc::vision::track_frames(&args.frames, &scenario)
+        .with_context(|| format!("tracking the frames in {}", args.frames.display()))?;
+    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    pvfc::vision::write_track_csv(&args.out, &rows)?;
+    let ok = rows
+        .iter()
+        .filter(|r| matches!(r.status, pvfc::vision::TrackStatus::Ok))
+        .count();
+    println!(
+        "{} frames, {ok} used, {} skipped; wrote {}",
+        rows.len(),
+        rows.len() - ok,
+        args.out.display()
+    );
     Ok(())
 }
 
