@@ -4,9 +4,7 @@
 
 use crate::arm::Manipulator;
 use crate::scalar::{c, Real};
-use crate::se3::{
-    adjoint_apply, adjoint_inv_apply, energy as pose_energy, error_vector, weighted_energy, Pose,
-};
+use crate::se3::{adjoint_inv_apply, energy as pose_energy, error_vector, weighted_energy, Pose};
 use nalgebra::{DVector, Vector6};
 
 /// The error state `x = [ξ; e(g_ec); e(g_ee)]`, kept on SE(3) for the two poses.
@@ -235,7 +233,7 @@ pub fn ideal_error_dynamics<S: Real, A: Manipulator>(
     Some((xi_dot, v_ec, v_ee))
 }
 
-/// `Ad(g⁻¹)ᵀ y`, using `Ad(g⁻¹)ᵀ = [[R, 0], [p̂R, R]]`... computed as `(Ad(g⁻¹))ᵀ y` directly.
+/// `Ad(g⁻¹)ᵀ y` without forming the 6×6 matrix: `Ad(g⁻¹)ᵀ = [[R, 0], [p̂R, R]]`.
 pub fn adjoint_inv_transpose_apply<S: Real>(g: &Pose<S>, y: &Vector6<S>) -> Vector6<S> {
     // Ad(g⁻¹) = [[Rᵀ, −Rᵀp̂], [0, Rᵀ]] ⇒ Ad(g⁻¹)ᵀ = [[R, 0], [p̂R, R]] (since p̂ᵀ = −p̂).
     let a = y.fixed_rows::<3>(0).into_owned();
@@ -254,12 +252,6 @@ pub fn adjoint_transpose_apply<S: Real>(g: &Pose<S>, y: &Vector6<S>) -> Vector6<
     let upper = rt * a;
     let lower = rt * (b - g.p.cross(&a));
     Vector6::new(upper[0], upper[1], upper[2], lower[0], lower[1], lower[2])
-}
-
-/// Keeps `adjoint_apply` in this module's vocabulary for the controller code.
-pub fn hand_velocity_from_reference<S: Real>(g_d: &Pose<S>, u_c: &Vector6<S>) -> Vector6<S> {
-    // u_d = Ad(g_d) u_c.
-    adjoint_apply(g_d, u_c)
 }
 
 #[cfg(test)]
