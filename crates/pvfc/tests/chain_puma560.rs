@@ -165,35 +165,21 @@ fn named_configurations_are_regular() {
 }
 
 #[test]
-fn timing_of_mass_matrix_and_passivity_torque() {
-    // Rough figure for the report only (no assertion): one CRBA + one passivity RNEA, f64.
+fn reused_data_and_trait_calls_agree() {
+    // The allocation-free free functions (reused ChainData) and the Manipulator trait methods
+    // compute the same M and M a + C v_r + g. (Timing belongs in benchmarks, not here.)
     let a = puma();
     let q = dv(&SANITY_Q);
     let dq = dv(&[0.5, -0.3, 0.2, 1.0, -0.7, 0.4]);
     let mut data = ChainData::new(&a);
-    let reps = 20_000;
-    let start = std::time::Instant::now();
-    let mut acc = 0.0;
-    for _ in 0..reps {
-        acc += chain::crba(&a, &mut data, &q)[(0, 0)];
-        acc += chain::passivity_rnea(&a, &mut data, &q, &dq, &dq, &dq)[0];
+    for _ in 0..3 {
+        let m = chain::crba(&a, &mut data, &q).clone();
+        assert!((&m - a.mass_matrix(&q)).norm() < 1e-12 * m.norm());
+        let tau = chain::passivity_rnea(&a, &mut data, &q, &dq, &dq, &dq).clone();
+        let via_trait = a.passivity_torque(&q, &dq, &dq, &dq);
+        assert!(
+            (&tau - &via_trait).norm() < 1e-12 * tau.norm().max(1.0),
+            "{tau} vs {via_trait}"
+        );
     }
-    let reused = start.elapsed().as_secs_f64() / reps as f64;
-    let start = std::time::Instant::now();
-    for _ in 0..reps {
-        acc += a.mass_matrix(&q)[(0, 0)];
-        acc += a.passivity_torque(&q, &dq, &dq, &dq)[0];
-    }
-    let trait_calls = start.elapsed().as_secs_f64() / reps as f64;
-    let start = std::time::Instant::now();
-    for _ in 0..reps / 10 {
-        acc += a.coriolis_matrix(&q, &dq)[(0, 0)];
-    }
-    let coriolis = start.elapsed().as_secs_f64() / (reps / 10) as f64;
-    println!(
-        "PUMA 560 crba + passivity_rnea: {:.2} µs with reused ChainData, {:.2} µs through the trait; coriolis_matrix {:.2} µs ({acc:.1})",
-        reused * 1e6,
-        trait_calls * 1e6,
-        coriolis * 1e6
-    );
 }
