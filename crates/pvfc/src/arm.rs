@@ -24,6 +24,17 @@ pub trait Manipulator: Send + Sync {
     /// Body Jacobian `J_b(q)` (6×n): `V^b_wh = J_b q̇`, `[v; ω]` in the hand frame.
     fn body_jacobian<S: Real>(&self, q: &DVector<S>) -> Matrix6xX<S>;
 
+    /// `C(q, q̇) v` (n). Override where it is cheaper than forming `C` (a serial chain gets it
+    /// from one Newton–Euler pass instead of n).
+    fn coriolis_times<S: Real>(
+        &self,
+        q: &DVector<S>,
+        dq: &DVector<S>,
+        v: &DVector<S>,
+    ) -> DVector<S> {
+        self.coriolis_matrix(q, dq) * v
+    }
+
     /// `M(q) a_r + C(q, q̇) v_r + g(q)`: the passivity-based inverse dynamics of law (16).
     fn passivity_torque<S: Real>(
         &self,
@@ -42,7 +53,7 @@ pub trait Manipulator: Send + Sync {
         dq: &DVector<f64>,
         tau: &DVector<f64>,
     ) -> Result<DVector<f64>, Error> {
-        let rhs = tau - self.coriolis_matrix(q, dq) * dq - self.gravity_torque(q);
+        let rhs = tau - self.coriolis_times(q, dq, dq) - self.gravity_torque(q);
         solve_spd(self.mass_matrix(q), rhs).ok_or(Error::SingularInertia)
     }
 

@@ -758,6 +758,19 @@ impl Manipulator for SerialChain {
         cm
     }
 
+    /// `C(q, q̇) v`: one passivity RNEA pass with `v_r = v`, `a_r = 0`, gravity off.
+    fn coriolis_times<S: Real>(
+        &self,
+        q: &DVector<S>,
+        dq: &DVector<S>,
+        v: &DVector<S>,
+    ) -> DVector<S> {
+        let mut data = ChainData::new(self);
+        let zero = DVector::zeros(self.bodies.len());
+        passivity_rnea_impl(self, &mut data, q, dq, v, &zero, false);
+        data.tau
+    }
+
     fn gravity_torque<S: Real>(&self, q: &DVector<S>) -> DVector<S> {
         let n = self.bodies.len();
         let mut data = ChainData::new(self);

@@ -225,7 +225,7 @@ pub fn ideal_error_dynamics<S: Real, A: Manipulator>(
     let e_c = error_vector(&x.g_ec);
     // Ad(g_d⁻¹)ᵀ e_c, then J_bᵀ of it.
     let coupling = jb.transpose() * adjoint_inv_transpose_apply(g_d, &e_c);
-    let rhs = -(arm.coriolis_matrix(q, dq) * &x.xi) + coupling + &u.u_xi;
+    let rhs = -arm.coriolis_times(q, dq, &x.xi) + coupling + &u.u_xi;
     let xi_dot = crate::arm::solve_spd(arm.mass_matrix(q), rhs)?;
     let hand = Vector6::from_iterator((&jb * &x.xi).iter().copied());
     let v_ec = -adjoint_inv_apply(&x.g_ec, &(adjoint_inv_apply(g_d, &hand) + u.u_c));

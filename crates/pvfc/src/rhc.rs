@@ -60,6 +60,7 @@ impl VisualServoOcp {
         weights.validate(n, "weights")?;
         let planar2 = match &arm {
             Arm::Planar2(a) => Some(Planar2Problem::new(a, &g_d, &weights)),
+            Arm::Chain(_) => None,
         };
         Ok(Self {
             arm,
@@ -172,7 +173,7 @@ impl VisualServoOcp {
         let dq = &v.xi + jacobian_pinv_apply(&jb, &adjoint_apply(&g_d, &u_c))?;
         let er = rotation_error(&r_ec);
         let e_c = Vector6::new(v.p_ec[0], v.p_ec[1], v.p_ec[2], er[0], er[1], er[2]);
-        let rhs = -(self.arm.coriolis_matrix(&v.q, &dq) * &v.xi)
+        let rhs = -self.arm.coriolis_times(&v.q, &dq, &v.xi)
             + jb.transpose() * adjoint_inv_transpose_apply(&g_d, &e_c)
             + u_xi;
         let dxi = solve_spd(self.arm.mass_matrix(&v.q), rhs)?;

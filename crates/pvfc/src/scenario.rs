@@ -6,6 +6,7 @@
 
 use crate::arm::{Manipulator, Planar2, Planar2Params};
 use crate::camera::{Camera, Target};
+use crate::chain::SerialChain;
 use crate::error::Error;
 use crate::error_system::{clf_violations, ClfViolation, CostWeights};
 use crate::passivity::PassivityGains;
@@ -20,6 +21,7 @@ pub const EMBEDDED: &[(&str, &str)] = &[
         "paper-experiment",
         include_str!("../scenarios/paper-experiment.toml"),
     ),
+    ("puma-3d", include_str!("../scenarios/puma-3d.toml")),
 ];
 
 /// A complete simulation scenario.
@@ -71,6 +73,59 @@ pub struct Scenario {
 pub enum ArmSpec {
     /// The planar 2-link arm of SPEC §9.1.
     Planar2(Planar2Params),
+    /// A serial chain: a shipped model (`puma560`, `ur5`, `planar2`), a DH table (`.toml`) or
+    /// a URDF file (`.urdf`); paths are relative to the working directory.
+    Chain(ChainSpec),
+}
+
+/// A serial-chain arm (`model = "chain"`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChainSpec {
+    /// Shipped model name, or a path to a DH table (`.toml`) or a URDF file (`.urdf`).
+    pub source: String,
+    /// A tool transform appended to the model's hand frame (default: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tool: Option<PoseSpec>,
+    /// Gravitational acceleration in the world frame (m/s²), replacing the model's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gravity: Option<[f64; 3]>,
+}
+
+impl ChainSpec {
+    /// Loads the model the spec names; errors name `arm.source`.
+    pub fn build(&self) -> Result<SerialChain, Error> {
+        let model = |e: crate::chain::ChainError| Error::invalid("arm.source", e.to_string());
+        let lower = self.source.to_ascii_lowercase();
+        let mut chain = if crate::chain::SHIPPED.contains(&self.source.as_str()) {
+            crate::chain::shipped(&self.source).map_err(model)?
+        } else if lower.ends_with(".urdf") {
+            SerialChain::from_urdf_file(&self.source).map_err(model)?
+        } else if lower.ends_with(".toml") {
+            crate::chain::DhTable::from_toml_file(&self.source)
+                .and_then(|t| t.to_chain())
+                .map_err(model)?
+        } else {
+            return Err(Error::invalid(
+                "arm.source",
+                format!(
+                    "`{}` is neither a shipped model ({}) nor a `.toml` DH table or `.urdf` file",
+                    self.source,
+                    crate::chain::SHIPPED.join(", ")
+                ),
+            ));
+        };
+        if let Some(tool) = &self.tool {
+            finite_all("arm.tool.position", &tool.position)?;
+            finite_all("arm.tool.rotation_vector", &tool.rotation_vector)?;
+            chain = chain.with_tool(&tool.pose());
+        }
+        if let Some(g) = self.gravity {
+            finite_all("arm.gravity", &g)?;
+            chain = chain.with_gravity(Vector3::from(g));
+        }
+        Ok(chain)
+    }
 }
 
 /// Initial joint angles and velocities.
@@ -120,14 +175,75 @@ pub enum ViewAxis {
 pub struct CameraSpec {
     /// `p_wc` (m).
     pub position: [f64; 3],
-    /// `ξθ_wc` (rad).
-    pub rotation_vector: [f64; 3],
+    /// `ξθ_wc` (rad). Give either this or `look_at`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotation_vector: Option<[f64; 3]>,
+    /// A world point on the optical axis: the camera is turned to look at it, with the image's
+    /// "up" (−v) towards `up`. Give either this or `rotation_vector`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub look_at: Option<[f64; 3]>,
+    /// The world direction that appears upwards in the image with `look_at` (default +z).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub up: Option<[f64; 3]>,
     /// λ (pixels).
     pub focal_length_px: f64,
     /// Width and height (pixels).
     pub image_size: [u32; 2],
     /// Optical axis.
     pub looks_along: ViewAxis,
+}
+
+impl CameraSpec {
+    /// `R_wc`, from `rotation_vector` or from `look_at` and `up`. With `look_at` the optical
+    /// axis points from the camera to that point and the camera x axis is `forward × up`.
+    /// For `looks_along = "+z"` the image then shows `up` upwards and `forward × up` to the
+    /// right. For `"-z"` (z = −forward, y = z × x) `up` is still upwards, but eq. (SPEC §3)'s
+    /// `u = λx/z` with z < 0 mirrors the image left–right.
+    pub fn rotation(&self) -> Result<Matrix3<f64>, Error> {
+        match (self.rotation_vector, self.look_at) {
+            (Some(r), None) => {
+                if self.up.is_some() {
+                    return Err(Error::invalid(
+                        "camera.up",
+                        "only applies with `look_at`, not with `rotation_vector`",
+                    ));
+                }
+                Ok(rotation(r))
+            }
+            (None, Some(target)) => {
+                let forward = Vector3::from(target) - Vector3::from(self.position);
+                if forward.norm() < 1e-9 {
+                    return Err(Error::invalid(
+                        "camera.look_at",
+                        "is the camera position itself",
+                    ));
+                }
+                let forward = forward.normalize();
+                let up = Vector3::from(self.up.unwrap_or([0.0, 0.0, 1.0]));
+                let right = forward.cross(&up);
+                if up.norm() < 1e-9 || right.norm() < 1e-6 * up.norm() {
+                    return Err(Error::invalid(
+                        "camera.up",
+                        "must be a direction not parallel to the optical axis",
+                    ));
+                }
+                let x = right.normalize();
+                let (y, z) = match self.looks_along {
+                    ViewAxis::PlusZ => (forward.cross(&x), forward),
+                    ViewAxis::MinusZ => ((-forward).cross(&x), -forward),
+                };
+                Ok(Matrix3::from_columns(&[x, y, z]))
+            }
+            (Some(_), Some(_)) => Err(Error::invalid(
+                "camera.look_at",
+                "give either `rotation_vector` or `look_at`, not both",
+            )),
+            (None, None) => Err(Error::invalid(
+                "camera.rotation_vector",
+                "the camera needs `rotation_vector` or `look_at`",
+            )),
+        }
+    }
 }
 
 /// The target.
@@ -158,7 +274,36 @@ pub enum TargetMotion {
         times: Vec<f64>,
         /// Joint angles at those times (one row per time, n entries each).
         q: Vec<Vec<f64>>,
+        /// How `q_ref` goes from one row to the next (default `linear`, the paper's).
+        #[serde(default, skip_serializing_if = "Interpolation::is_linear")]
+        interpolation: Interpolation,
     },
+}
+
+/// Interpolation between the rows of a joint path.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Interpolation {
+    /// Piecewise linear: constant joint velocity on each segment (velocity jumps at the rows).
+    #[default]
+    Linear,
+    /// Minimum jerk on each segment, `s(τ) = 10τ³ − 15τ⁴ + 6τ⁵`: at rest at every row, with
+    /// continuous velocity and acceleration (a smooth path).
+    MinimumJerk,
+}
+
+impl Interpolation {
+    fn is_linear(&self) -> bool {
+        *self == Interpolation::Linear
+    }
+
+    /// The fraction of a segment covered at normalised time `τ ∈ [0, 1]`.
+    pub fn fraction(&self, tau: f64) -> f64 {
+        match self {
+            Interpolation::Linear => tau,
+            Interpolation::MinimumJerk => tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau)),
+        }
+    }
 }
 
 /// Joint friction in the plant (not in the controller's model): per joint
@@ -272,44 +417,69 @@ pub struct NoiseSpec {
 /// The arm, built from its spec.
 #[derive(Clone, Debug)]
 pub enum Arm {
-    /// Planar 2-link arm.
+    /// Planar 2-link arm (closed-form model).
     Planar2(Planar2),
+    /// A serial chain (DH table or URDF): CRBA and Newton–Euler.
+    Chain(Box<SerialChain>),
+}
+
+/// Forwards a [`Manipulator`] method to the model inside an [`Arm`].
+macro_rules! dispatch {
+    ($self:ident, $a:ident => $call:expr) => {
+        match $self {
+            Arm::Planar2($a) => $call,
+            Arm::Chain($a) => $call,
+        }
+    };
 }
 
 impl Manipulator for Arm {
     fn dof(&self) -> usize {
-        match self {
-            Arm::Planar2(a) => a.dof(),
-        }
+        dispatch!(self, a => a.dof())
     }
     fn mass_matrix<S: crate::scalar::Real>(&self, q: &DVector<S>) -> nalgebra::DMatrix<S> {
-        match self {
-            Arm::Planar2(a) => a.mass_matrix(q),
-        }
+        dispatch!(self, a => a.mass_matrix(q))
     }
     fn coriolis_matrix<S: crate::scalar::Real>(
         &self,
         q: &DVector<S>,
         dq: &DVector<S>,
     ) -> nalgebra::DMatrix<S> {
-        match self {
-            Arm::Planar2(a) => a.coriolis_matrix(q, dq),
-        }
+        dispatch!(self, a => a.coriolis_matrix(q, dq))
+    }
+    fn coriolis_times<S: crate::scalar::Real>(
+        &self,
+        q: &DVector<S>,
+        dq: &DVector<S>,
+        v: &DVector<S>,
+    ) -> DVector<S> {
+        dispatch!(self, a => a.coriolis_times(q, dq, v))
     }
     fn gravity_torque<S: crate::scalar::Real>(&self, q: &DVector<S>) -> DVector<S> {
-        match self {
-            Arm::Planar2(a) => a.gravity_torque(q),
-        }
+        dispatch!(self, a => a.gravity_torque(q))
     }
     fn forward_kinematics<S: crate::scalar::Real>(&self, q: &DVector<S>) -> Pose<S> {
-        match self {
-            Arm::Planar2(a) => a.forward_kinematics(q),
-        }
+        dispatch!(self, a => a.forward_kinematics(q))
     }
     fn body_jacobian<S: crate::scalar::Real>(&self, q: &DVector<S>) -> nalgebra::Matrix6xX<S> {
-        match self {
-            Arm::Planar2(a) => a.body_jacobian(q),
-        }
+        dispatch!(self, a => a.body_jacobian(q))
+    }
+    fn passivity_torque<S: crate::scalar::Real>(
+        &self,
+        q: &DVector<S>,
+        dq: &DVector<S>,
+        v_r: &DVector<S>,
+        a_r: &DVector<S>,
+    ) -> DVector<S> {
+        dispatch!(self, a => a.passivity_torque(q, dq, v_r, a_r))
+    }
+    fn forward_dynamics(
+        &self,
+        q: &DVector<f64>,
+        dq: &DVector<f64>,
+        tau: &DVector<f64>,
+    ) -> Result<DVector<f64>, Error> {
+        dispatch!(self, a => a.forward_dynamics(q, dq, tau))
     }
 }
 
@@ -389,6 +559,7 @@ impl Scenario {
         positive("duration", self.duration)?;
         let arm = match &self.arm {
             ArmSpec::Planar2(p) => Arm::Planar2(Planar2::new(p)?),
+            ArmSpec::Chain(spec) => Arm::Chain(Box::new(spec.build()?)),
         };
         let n = arm.dof();
         for (field, v) in [
@@ -472,7 +643,15 @@ impl Scenario {
         }
         for (field, v) in [
             ("camera.position", &c.position[..]),
-            ("camera.rotation_vector", &c.rotation_vector[..]),
+            (
+                "camera.rotation_vector",
+                c.rotation_vector.as_ref().map_or(&[][..], |p| &p[..]),
+            ),
+            (
+                "camera.look_at",
+                c.look_at.as_ref().map_or(&[][..], |p| &p[..]),
+            ),
+            ("camera.up", c.up.as_ref().map_or(&[][..], |p| &p[..])),
             (
                 "target.position",
                 self.target.position.as_ref().map_or(&[][..], |p| &p[..]),
@@ -510,7 +689,7 @@ impl Scenario {
             },
         };
         let target = Target::square(self.target.side);
-        let g_wc = Pose::from_rotvec(Vector3::from(c.position), Vector3::from(c.rotation_vector));
+        let g_wc = Pose::new(Vector3::from(c.position), c.rotation()?);
         let g_d = self.reference.pose();
         let g_wo0 = match (
             &self.target.motion,
@@ -601,7 +780,7 @@ impl TargetMotion {
     /// Checks the path: increasing times, n joint angles per row, finite values.
     pub fn validate(&self, n: usize, _duration: f64) -> Result<(), Error> {
         match self {
-            TargetMotion::JointPath { times, q } => {
+            TargetMotion::JointPath { times, q, .. } => {
                 if times.is_empty() || times.len() != q.len() {
                     return Err(Error::invalid(
                         "target.motion.q",
@@ -636,7 +815,11 @@ impl TargetMotion {
     /// `q_ref(t)` of a joint path.
     pub fn joint_reference(&self, t: f64) -> DVector<f64> {
         match self {
-            TargetMotion::JointPath { times, q } => {
+            TargetMotion::JointPath {
+                times,
+                q,
+                interpolation,
+            } => {
                 let k = times.partition_point(|&tk| tk <= t);
                 if k == 0 {
                     return DVector::from_row_slice(&q[0]);
@@ -644,7 +827,7 @@ impl TargetMotion {
                 if k == times.len() {
                     return DVector::from_row_slice(&q[k - 1]);
                 }
-                let s = (t - times[k - 1]) / (times[k] - times[k - 1]);
+                let s = interpolation.fraction((t - times[k - 1]) / (times[k] - times[k - 1]));
                 DVector::from_iterator(
                     q[k].len(),
                     q[k - 1].iter().zip(&q[k]).map(|(a, b)| a + s * (b - a)),
