@@ -22,6 +22,7 @@ pub const EMBEDDED: &[(&str, &str)] = &[
         include_str!("../scenarios/paper-experiment.toml"),
     ),
     ("puma-3d", include_str!("../scenarios/puma-3d.toml")),
+    ("ur5-3d", include_str!("../scenarios/ur5-3d.toml")),
 ];
 
 /// A complete simulation scenario.
@@ -1013,5 +1014,113 @@ mod tests {
             Scenario::load("no-such-scenario"),
             Err(Error::UnknownScenario(_))
         ));
+    }
+
+    fn ur5_with(edit: impl FnOnce(&mut String)) -> Result<Scenario, Error> {
+        let mut text = Scenario::embedded_text("ur5-3d")
+            .expect("embedded")
+            .to_string();
+        edit(&mut text);
+        Scenario::from_toml(&text, "edited")
+    }
+
+    #[test]
+    fn chain_arm_loads_from_a_urdf_path_as_from_the_shipped_name() {
+        let urdf = concat!(env!("CARGO_MANIFEST_DIR"), "/models/ur5.urdf");
+        let from_file =
+            ur5_with(|t| *t = t.replace("source = \"ur5\"", &format!("source = \"{urdf}\"")))
+                .expect("valid")
+                .world()
+                .expect("valid");
+        let shipped = Scenario::load("ur5-3d")
+            .expect("valid")
+            .world()
+            .expect("valid");
+        let q = DVector::from_row_slice(&[0.3, -1.1, 1.4, -0.2, 1.2, 0.4]);
+        let (a, b) = (
+            from_file.arm.forward_kinematics(&q),
+            shipped.arm.forward_kinematics(&q),
+        );
+        assert!((a.p - b.p).norm() < 1e-9 && (a.r - b.r).norm() < 1e-9);
+        let (ma, mb) = (from_file.arm.mass_matrix(&q), shipped.arm.mass_matrix(&q));
+        assert!((ma - mb).norm() < 1e-9);
+    }
+
+    #[test]
+    fn bad_chain_sources_name_the_field() {
+        for source in ["kuka-kr6", "missing.urdf", "missing.toml"] {
+            let err =
+                ur5_with(|t| *t = t.replace("source = \"ur5\"", &format!("source = \"{source}\"")))
+                    .expect_err("must fail")
+                    .to_string();
+            assert!(err.contains("arm.source") && err.contains(source), "{err}");
+        }
+        // A model with the wrong number of joints for the scenario.
+        let err = ur5_with(|t| *t = t.replace("source = \"ur5\"", "source = \"planar2\""))
+            .expect_err("must fail")
+            .to_string();
+        assert!(err.contains("initial.q"), "{err}");
+    }
+
+    #[test]
+    fn tool_and_gravity_overrides_apply() {
+        let s = ur5_with(|t| {
+            *t = t.replace(
+                "source = \"ur5\"",
+                "source = \"ur5\"\ngravity = [0.0, 0.0, 0.0]\ntool = { position = [0.0, 0.0, 0.05], rotation_vector = [0.0, 0.0, 0.0] }",
+            )
+        })
+        .expect("valid");
+        let w = s.world().expect("valid");
+        let base = Scenario::load("ur5-3d")
+            .expect("valid")
+            .world()
+            .expect("valid");
+        assert!(w.arm.gravity_torque(&w.q0).norm() < 1e-12);
+        let (a, b) = (
+            w.arm.forward_kinematics(&w.q0),
+            base.arm.forward_kinematics(&w.q0),
+        );
+        let offset = b.r.transpose() * (a.p - b.p);
+        assert!(
+            (offset - Vector3::new(0.0, 0.0, 0.05)).norm() < 1e-12,
+            "{offset}"
+        );
+    }
+
+    #[test]
+    fn look_at_centres_the_point_with_up_upwards() {
+        let s = Scenario::load("puma-3d").expect("valid");
+        let w = s.world().expect("valid");
+        let look_at = Vector3::from(s.camera.look_at.expect("look_at"));
+        let in_camera = w.g_wc.inverse().transform_point(&look_at);
+        assert!(in_camera[0].abs() < 1e-12 && in_camera[1].abs() < 1e-12 && in_camera[2] > 0.0);
+        // A point above it (world +z) images above the centre (smaller v).
+        let above = w
+            .g_wc
+            .inverse()
+            .transform_point(&(look_at + Vector3::new(0.0, 0.0, 0.1)));
+        assert!(above[1] < 0.0, "{above}");
+        // Both ways of giving the orientation at once, or neither, are errors naming the field.
+        let both = with(|t| {
+            *t = t.replace(
+                "looks_along = \"-z\"",
+                "looks_along = \"-z\"\nlook_at = [0.0, 0.0, 0.0]",
+            )
+        });
+        assert!(both
+            .expect_err("must fail")
+            .to_string()
+            .contains("camera.look_at"));
+        let degenerate = ur5_with(|t| {
+            *t = t.replace(
+                "look_at = [-0.607, -0.195, 0.208]",
+                "look_at = [-1.65, -0.2, 0.0]",
+            )
+        });
+        assert!(degenerate
+            .expect_err("must fail")
+            .to_string()
+            .contains("camera.up"));
     }
 }
