@@ -403,6 +403,64 @@ pub fn findings(rows: &[Table2Row]) -> Vec<String> {
             failed.join("; ")
         ));
     }
+    // Steady-state error over the paper's horizons (SPEC §10: it should shrink as T grows).
+    let steady: Vec<(f64, f64)> = rows
+        .iter()
+        .filter_map(|r| match (&r.controller, &r.result) {
+            (
+                Table2Controller::Rhc {
+                    horizon,
+                    steps,
+                    predict: false,
+                },
+                Ok(m),
+            ) if (horizon - UPDATE_PERIOD * *steps as f64).abs() < 1e-9
+                && m.final_error_norm < 0.05 =>
+            {
+                Some((*horizon, m.steady_state_error))
+            }
+            _ => None,
+        })
+        .collect();
+    if let (Some(first), Some(last)) = (steady.first(), steady.last()) {
+        if steady.len() >= 2 {
+            let rising = steady.windows(2).all(|w| w[1].1 > w[0].1);
+            let falling = steady.windows(2).all(|w| w[1].1 < w[0].1);
+            let trend = match (rising, falling) {
+                (true, _) => "grows monotonically",
+                (_, true) => "shrinks monotonically",
+                _ => "does not change monotonically",
+            };
+            f.push(format!(
+                "The steady-state error {trend} with the horizon: {:.3} mm at T = {:.1} ms, {:.3} mm at T = {:.1} ms{}.",
+                first.1 * 1e3,
+                first.0 * 1e3,
+                last.1 * 1e3,
+                last.0 * 1e3,
+                if falling { " (as the paper reports)" } else { " (the paper reports that it shrinks)" }
+            ));
+        }
+    }
+    let fell_back: Vec<String> = rows
+        .iter()
+        .filter_map(|r| match (&r.controller, &r.result) {
+            (Table2Controller::Rhc { horizon, steps, .. }, Ok(m)) => match m.solver {
+                Some((_, _, _, fallbacks)) if fallbacks > 0 => Some(format!(
+                    "T = {:.1} ms, N = {steps} ({fallbacks} updates)",
+                    horizon * 1e3
+                )),
+                _ => None,
+            },
+            _ => None,
+        })
+        .collect();
+    if !fell_back.is_empty() {
+        f.push(format!(
+            "Runs in which the solver diverged (‖F‖ > {}) and the CLF law took over: {}.",
+            crate::rhc::RESIDUAL_LIMIT,
+            fell_back.join("; ")
+        ));
+    }
     let find = |predict: bool| {
         rows.iter().find_map(|r| match (&r.controller, &r.result) {
             (

@@ -399,6 +399,29 @@ pub struct RhcSettings {
     /// Predict the target's motion over the horizon with a constant-velocity estimate over
     /// this window (s); `None`: the paper's static prediction (w = 0).
     pub target_prediction_window: Option<f64>,
+    /// How `u_c` is applied between updates.
+    pub u_c_hold: UcHold,
+}
+
+/// How the receding-horizon controller applies `u_c` between updates (the servo realises
+/// `q̇_d = J_b† Ad(g_d) u_c(t)` with `q̈_d` from `u̇_c`).
+///
+/// The prediction model (SPEC §8.3) treats `u_c` as an input: when it changes, `q̇` changes at
+/// once and ξ does not. The real arm cannot change `q̇` at once: a jump of the applied `u_c` at
+/// an update is a jump of ξ = q̇ − q̇_d instead, which the model does not predict. With a
+/// 60 fps camera and a moving target the solution jumps at every frame, and on
+/// `paper-experiment` that mismatch made every horizon from N = 8 up diverge even without
+/// noise or friction (measured; see `BENCHMARKS.md`/issue #5 notes).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum UcHold {
+    /// Continuous: from the value applied at the update, a ramp that reaches the solver's
+    /// `u_c + u̇_c Δt` at the next update (one update period of lag, no jump in `q̇_d`).
+    #[default]
+    Continuous,
+    /// The solver's `u_c(t_k)` from the update on, extrapolated with its rate `u̇_c` (jumps at
+    /// each update; the behaviour before this option existed).
+    Extrapolate,
 }
 
 /// Solver statistics of a run, for `summary.json`.
@@ -423,6 +446,13 @@ pub struct SolverStats {
     /// Wall time of the initial solve (µs).
     pub initial_solve_us: f64,
 }
+
+/// Default ‖F‖ above which an update counts as diverged and the CLF law takes over (the solver
+/// is re-initialised from it); `[rhc] residual_limit` in a scenario. Measured: converging
+/// `paper-sim` runs reach ‖F‖ ≈ 210 in their transient (T = 1 s), so 50 or 200 turned good
+/// runs into fallback runs; with 10⁶ a diverging `paper-experiment` run (T = 0.1 s, N = 50)
+/// blew the plant up before the limit was reached, with 10³ it ran to the end on the CLF law.
+pub const RESIDUAL_LIMIT: f64 = 1e3;
 
 /// The receding-horizon controller `u_RH = u*(t)` (eq. 25).
 pub struct RhcController {
@@ -568,11 +598,12 @@ impl RhcController {
                 zeta: scenario.rhc.zeta,
                 period: scenario.timing.control_period,
                 deadline_fallback,
-                residual_limit: 1e6,
+                residual_limit: scenario.rhc.residual_limit,
                 target_prediction_window: scenario
                     .rhc
                     .predict_target
                     .then_some(scenario.rhc.prediction_window),
+                u_c_hold: scenario.rhc.u_c_hold,
             },
         )
     }
@@ -650,9 +681,14 @@ impl Controller for RhcController {
                         self.stats.deadline_misses += 1;
                     }
                     if missed && self.settings.deadline_fallback {
-                        let u =
-                            self.fallback(ctx.t, &x, format!("update took {us:.0} µs > period"))?;
-                        (u, rep.residual_norm, us)
+                        // The solution is late, not wrong: apply the CLF law for this period
+                        // and let the continuation go on from the solver's U.
+                        self.stats.fallbacks += 1;
+                        self.log.push(format!(
+                            "t = {:.4} s: update took {us:.0} µs > period; applied the CLF law K = (ρ/2)R⁻¹ for this period",
+                            ctx.t
+                        ));
+                        (self.clf_input(&x), rep.residual_norm, us)
                     } else {
                         (
                             self.solver.optimal_input()[..nu].to_vec(),
@@ -692,6 +728,16 @@ impl Controller for RhcController {
         } else {
             Vector6::zeros()
         };
+        // u_c between updates (see [`UcHold`]).
+        let u_c_solver = Vector6::from_column_slice(&u[n..n + 6]);
+        let (u_c, u_c_rate) = match self.settings.u_c_hold {
+            UcHold::Continuous => {
+                let period = self.settings.period;
+                let next = u_c_solver + u_c_rate * period;
+                (ctx.u_c_applied, (next - ctx.u_c_applied) / period)
+            }
+            UcHold::Extrapolate => (u_c_solver, u_c_rate),
+        };
         Ok(Command {
             u_xi: JointInput::Ramp {
                 value: DVector::from_column_slice(&u[..n]),
@@ -701,7 +747,7 @@ impl Controller for RhcController {
                     DVector::zeros(n)
                 },
             },
-            u_c: Vector6::from_column_slice(&u[n..n + 6]),
+            u_c,
             u_c_rate,
             u_e: Vector6::from_column_slice(&u[n + 6..n + 12]),
             residual: Some(residual),
@@ -724,6 +770,8 @@ impl Controller for RhcController {
                 "zeta": self.settings.zeta.unwrap_or(1.0 / self.settings.period),
                 "deadline_fallback": self.settings.deadline_fallback,
                 "target_prediction_window": self.settings.target_prediction_window,
+                "u_c_hold": self.settings.u_c_hold,
+                "residual_limit": self.settings.residual_limit,
             }),
         );
         if !self.log.is_empty() {

@@ -384,6 +384,17 @@ pub struct RhcSpec {
     /// Window of the constant-velocity target estimate (s).
     #[serde(default = "default_prediction_window")]
     pub prediction_window: f64,
+    /// How `u_c` is applied between updates: `continuous` (default) or `extrapolate`
+    /// (see [`crate::rhc::UcHold`]).
+    #[serde(default)]
+    pub u_c_hold: crate::rhc::UcHold,
+    /// ‖F‖ above which an update counts as diverged and the CLF law takes over.
+    #[serde(default = "default_residual_limit")]
+    pub residual_limit: f64,
+}
+
+fn default_residual_limit() -> f64 {
+    crate::rhc::RESIDUAL_LIMIT
 }
 
 fn default_prediction_window() -> f64 {
@@ -399,6 +410,8 @@ impl Default for RhcSpec {
             zeta: None,
             predict_target: false,
             prediction_window: default_prediction_window(),
+            u_c_hold: Default::default(),
+            residual_limit: default_residual_limit(),
         }
     }
 }
@@ -602,6 +615,7 @@ impl Scenario {
             positive("rhc.zeta", z)?;
         }
         positive("rhc.prediction_window", r.prediction_window)?;
+        positive("rhc.residual_limit", r.residual_limit)?;
         if !(self.noise.pixel_sigma.is_finite() && self.noise.pixel_sigma >= 0.0) {
             return Err(Error::invalid("noise.pixel_sigma", "must be non-negative"));
         }

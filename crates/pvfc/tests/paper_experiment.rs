@@ -146,3 +146,58 @@ fn a_target_leaving_the_image_is_counted_and_the_run_goes_on() {
     let e = error_at(&run, 5.0 - 1e-9);
     assert!(e < 0.01, "error {e} at the end");
 }
+
+#[test]
+fn every_horizon_of_table2_converges_and_j_i_falls_with_t() {
+    // T = 5.6 ms · k, N = k, k = 1 … 10: each run settles without the CLF fallback, and J_I
+    // falls monotonically (the paper's Table 2 trend).
+    let mut previous = f64::INFINITY;
+    for k in 1..=10 {
+        let mut s = scenario();
+        s.rhc.horizon = 0.0056 * k as f64;
+        s.rhc.steps = k;
+        let mut c = RhcController::from_scenario(&s, false).expect("valid");
+        let run = simulate(&s, &mut c, |_| {}).unwrap_or_else(|e| panic!("N = {k}: {e}"));
+        assert_eq!(c.stats().fallbacks, 0, "N = {k} fell back");
+        let end = run.records.last().expect("records");
+        assert!(
+            end.e_r.norm() < 1e-2,
+            "N = {k}: final ‖e_r‖ = {}",
+            end.e_r.norm()
+        );
+        let j = integral_cost(&run.records, 5.0);
+        assert!(j < previous, "N = {k}: J_I = {j} after {previous}");
+        previous = j;
+    }
+}
+
+#[test]
+fn a_continuous_u_c_removes_the_frame_synchronous_divergence() {
+    // Without noise and friction, at N = 8: with u_c jumping at each update (the solution jumps
+    // at every 60 fps frame of the moving target) the prediction model's "q̇ jumps with u_c"
+    // is wrong and the loop diverges; with the continuous hold it converges to round-off.
+    let mut s = scenario();
+    s.noise.pixel_sigma = 0.0;
+    s.friction = None;
+    s.rhc.horizon = 0.0448;
+    s.rhc.steps = 8;
+    s.rhc.u_c_hold = pvfc::rhc::UcHold::Continuous;
+    let (run, stats) = run_rhc(&s);
+    let end = run.records.last().expect("records").e_r.norm();
+    assert!(
+        end < 1e-6 && stats.fallbacks == 0,
+        "continuous: ‖e_r‖ = {end}"
+    );
+    s.rhc.u_c_hold = pvfc::rhc::UcHold::Extrapolate;
+    let mut c = RhcController::from_scenario(&s, false).expect("valid");
+    let failed = match simulate(&s, &mut c, |_| {}) {
+        Err(_) => true,
+        Ok(run) => {
+            c.stats().fallbacks > 0 || run.records.last().expect("records").e_r.norm() > 1e-3
+        }
+    };
+    assert!(
+        failed,
+        "extrapolated u_c converged: the mismatch this test documents is gone"
+    );
+}

@@ -76,6 +76,7 @@ fn solver_failure_falls_back_to_the_clf_law_and_recovers() {
             deadline_fallback: false,
             residual_limit: 1e-30,
             target_prediction_window: None,
+            u_c_hold: Default::default(),
         },
     )
     .expect("valid");
