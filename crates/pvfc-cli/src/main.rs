@@ -4,8 +4,11 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use pvfc::rhc::RhcController;
+use pvfc::scenario::VisionMode;
 use pvfc::scenario::{Scenario, EMBEDDED};
-use pvfc::sim::{simulate, Controller, PassivityController, RunResult};
+use pvfc::sim::{
+    simulate_with, Controller, PassivityController, RunResult, SaveFrames, SimOptions,
+};
 use std::path::{Path, PathBuf};
 
 #[derive(Parser)]
@@ -138,6 +141,14 @@ enum ControllerKind {
     Passivity,
 }
 
+#[derive(Clone, Copy, PartialEq, ValueEnum)]
+enum VisionArg {
+    /// Exact projected points plus the scenario's `noise.pixel_sigma`.
+    Points,
+    /// Rendered camera frames through the dot detector and the correspondence.
+    Pixels,
+}
+
 /// Overrides of the scenario's receding-horizon settings.
 #[derive(clap::Args, Clone, Default)]
 struct RhcArgs {
@@ -201,6 +212,16 @@ struct SimulateArgs {
     /// Skip the plots (CSV and summary only).
     #[arg(long)]
     no_plots: bool,
+    /// Where the features come from (overrides the scenario's `vision`).
+    #[arg(long, value_enum)]
+    vision: Option<VisionArg>,
+    /// Write every k-th rendered camera frame (see --save-every) as a PNG with the detections
+    /// and the predicted features drawn. Needs pixels mode.
+    #[arg(long)]
+    save_frames: Option<PathBuf>,
+    /// With --save-frames: write every k-th camera frame.
+    #[arg(long, default_value_t = 10, requires = "save_frames")]
+    save_every: usize,
 }
 
 fn main() {
@@ -269,12 +290,16 @@ fn progress_bar(label: &str) -> ProgressBar {
 }
 
 /// Runs with a progress bar that appears only if the run takes longer than a second.
-fn run_with_progress(scenario: &Scenario, controller: &mut dyn Controller) -> Result<RunResult> {
+fn run_with_progress(
+    scenario: &Scenario,
+    controller: &mut dyn Controller,
+    options: &SimOptions,
+) -> Result<RunResult> {
     let started = std::time::Instant::now();
     let pb = progress_bar(&format!("{} / {}", scenario.name, controller.name()));
     pb.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     let mut shown = false;
-    let result = simulate(scenario, controller, |f| {
+    let result = simulate_with(scenario, controller, options, |f| {
         if !shown && started.elapsed().as_secs_f64() > 1.0 {
             pb.set_draw_target(indicatif::ProgressDrawTarget::stderr());
             shown = true;
@@ -286,7 +311,34 @@ fn run_with_progress(scenario: &Scenario, controller: &mut dyn Controller) -> Re
 }
 
 fn simulate_command(args: &SimulateArgs) -> Result<()> {
-    let scenario = load_scenario(&args.scenario, args.duration, &args.rhc)?;
+    let mut scenario = load_scenario(&args.scenario, args.duration, &args.rhc)?;
+    if let Some(v) = args.vision {
+        scenario.vision = match v {
+            VisionArg::Points => VisionMode::Points,
+            VisionArg::Pixels => VisionMode::Pixels,
+        };
+        scenario
+            .validate()
+            .context("checking the scenario with the --vision override")?;
+    }
+    let mut options = SimOptions::default();
+    if let Some(dir) = &args.save_frames {
+        if scenario.vision != VisionMode::Pixels {
+            bail!(
+                "--save-frames needs pixels mode: add --vision pixels (scenario `{}` uses vision = \"{}\")",
+                scenario.name,
+                scenario.vision.name()
+            );
+        }
+        if args.save_every == 0 {
+            bail!("--save-every must be at least 1");
+        }
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        options.save_frames = Some(SaveFrames {
+            dir: dir.clone(),
+            every: args.save_every,
+        });
+    }
     let world = scenario.world()?;
     if !world.clf_violations.is_empty() {
         eprintln!("warning: Lemma 2's condition ρ² ≥ 4 Q_ii R_ii fails (stability of the receding-horizon law is not guaranteed):");
@@ -308,7 +360,7 @@ fn simulate_command(args: &SimulateArgs) -> Result<()> {
             !args.rhc.no_deadline_fallback,
         )?),
     };
-    let result = run_with_progress(&scenario, controller.as_mut())?;
+    let result = run_with_progress(&scenario, controller.as_mut(), &options)?;
     write_outputs(
         &args.out,
         &scenario,
@@ -329,6 +381,27 @@ fn simulate_command(args: &SimulateArgs) -> Result<()> {
         summary["final_state_norm"].as_f64().unwrap_or(f64::NAN),
         args.out.display()
     );
+    let ev = &result.events;
+    if scenario.vision == VisionMode::Pixels || ev.frames_vision_failed > 0 {
+        println!(
+            "vision = {}: {} frames, {} vision failures, {} out of view, {} lost{}",
+            scenario.vision.name(),
+            ev.camera_frames,
+            ev.frames_vision_failed,
+            ev.frames_out_of_view,
+            ev.frames_dropped,
+            match &options.save_frames {
+                Some(s) => format!("; wrote {} frames to {}", ev.frames_saved, s.dir.display()),
+                None => String::new(),
+            }
+        );
+    }
+    if let Some(t) = ev.target_lost_at {
+        println!(
+            "target lost at t = {t:.4} s after {} bad frames in a row: the arm was stopped",
+            scenario.lost_after_frames
+        );
+    }
     Ok(())
 }
 

@@ -107,6 +107,10 @@ pub fn summary(
     let mut s = json!({
         "scenario": scenario.name,
         "controller": controller,
+        "vision": scenario.vision.name(),
+        "target_lost": result.events.target_lost_at.is_some(),
+        "target_lost_at_s": result.events.target_lost_at,
+        "lost_after_frames": scenario.lost_after_frames,
         "duration_s": scenario.duration,
         "integral_cost": integral_cost(recs, scenario.duration),
         "integral_cost_horizon_s": scenario.duration,

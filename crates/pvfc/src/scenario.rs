@@ -36,6 +36,22 @@ pub struct Scenario {
     /// Seed of every random draw (pixel noise, …): runs are deterministic given it.
     #[serde(default)]
     pub seed: u64,
+    /// Where each frame's features come from: `points` (the exact projections plus
+    /// `noise.pixel_sigma`) or `pixels` (a rendered 8-bit frame through the dot detector and
+    /// the correspondence, see [`crate::sim`]).
+    #[serde(default)]
+    pub vision: VisionMode,
+    /// Bad camera frames in a row (lost, out of view, or without four assigned dots) after which
+    /// the target is declared lost and the arm is stopped (zero desired velocity), in either
+    /// vision mode. Counted in frames, so the time it takes scales with the camera period.
+    #[serde(default = "default_lost_after_frames")]
+    pub lost_after_frames: usize,
+    /// Rendering, detection and correspondence settings of `vision = "pixels"`.
+    #[serde(default)]
+    pub pixels: PixelsSpec,
+    /// Dots hidden from the camera during time intervals (`[[occlusions]]`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub occlusions: Vec<Occlusion>,
     /// The manipulator.
     pub arm: ArmSpec,
     /// Initial joint state.
@@ -63,6 +79,167 @@ pub struct Scenario {
     /// Joint friction in the plant.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub friction: Option<FrictionSpec>,
+}
+
+fn default_lost_after_frames() -> usize {
+    10
+}
+
+/// The source of the features of each camera frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum VisionMode {
+    /// The true projected points plus seeded Gaussian noise of `noise.pixel_sigma`.
+    #[default]
+    Points,
+    /// An 8-bit frame of the scenario camera's size rendered from the true `g_co`, the dot
+    /// detector, and the correspondence against the observer's predicted features `f̄`.
+    Pixels,
+}
+
+impl VisionMode {
+    /// `points` or `pixels`, as written in the scenario.
+    pub fn name(&self) -> &'static str {
+        match self {
+            VisionMode::Points => "points",
+            VisionMode::Pixels => "pixels",
+        }
+    }
+}
+
+/// How frames are drawn, detected and matched when `vision = "pixels"` (the `[pixels]` table).
+/// Lengths in metres, grey levels 0–255, blur in pixels; defaults are
+/// [`RenderSettings::default`](crate::vision::RenderSettings::default) and a 10 px gate.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PixelsSpec {
+    /// Radius of each dot on the target plane (m).
+    pub dot_radius: f64,
+    /// Side of the square plate behind the dots (m); it must contain every dot.
+    pub plate_side: f64,
+    /// Grey level of everything that is not the plate.
+    pub background_level: f64,
+    /// Grey level of the plate.
+    pub plate_level: f64,
+    /// Grey level of the dots.
+    pub dot_level: f64,
+    /// Standard deviation of Gaussian sensor noise (grey levels). This, not
+    /// `noise.pixel_sigma`, is the measurement noise in pixels mode.
+    pub noise_sigma: f64,
+    /// Standard deviation of a Gaussian blur (px); 0 for none.
+    pub blur_sigma: f64,
+    /// Supersampling grid per axis on shape boundaries.
+    pub supersampling: u32,
+    /// Correspondence gate around each predicted feature `f̄_i` (px).
+    pub gate_px: f64,
+}
+
+impl Default for PixelsSpec {
+    fn default() -> Self {
+        let r = crate::vision::RenderSettings::default();
+        Self {
+            dot_radius: r.dot_radius,
+            plate_side: r.plate_side,
+            background_level: r.background_level,
+            plate_level: r.plate_level,
+            dot_level: r.dot_level,
+            noise_sigma: r.noise_sigma,
+            blur_sigma: r.blur_sigma,
+            supersampling: r.supersampling,
+            gate_px: crate::vision::CorrespondenceSettings::default().gate_px,
+        }
+    }
+}
+
+impl PixelsSpec {
+    /// The renderer's settings.
+    pub fn render_settings(&self) -> crate::vision::RenderSettings {
+        crate::vision::RenderSettings {
+            dot_radius: self.dot_radius,
+            plate_side: self.plate_side,
+            background_level: self.background_level,
+            plate_level: self.plate_level,
+            dot_level: self.dot_level,
+            noise_sigma: self.noise_sigma,
+            blur_sigma: self.blur_sigma,
+            supersampling: self.supersampling,
+        }
+    }
+
+    /// The detector's settings: the defaults, with the centroid window widened to cover the
+    /// blur (`rim_px ≥ 1 + 3 σ_blur`).
+    pub fn detect_settings(&self) -> crate::vision::DetectSettings {
+        let d = crate::vision::DetectSettings::default();
+        let rim = (1.0 + 3.0 * self.blur_sigma).ceil().min(64.0) as u32;
+        crate::vision::DetectSettings {
+            rim_px: d.rim_px.max(rim),
+            ..d
+        }
+    }
+
+    /// The correspondence settings: the defaults with this gate.
+    pub fn correspondence_settings(&self) -> crate::vision::CorrespondenceSettings {
+        crate::vision::CorrespondenceSettings {
+            gate_px: self.gate_px,
+            ..Default::default()
+        }
+    }
+
+    /// Checks the values (errors name the `pixels.…` field) and, given the target, that its dots
+    /// fit on the plate without overlapping.
+    pub fn validate(&self, target: Option<&Target>) -> Result<(), Error> {
+        self.render_settings().validate().map_err(|e| match e {
+            crate::vision::VisionError::InvalidSetting { field, message } => {
+                Error::invalid(field.replacen("render.", "pixels.", 1), message)
+            }
+            e => Error::invalid("pixels", e.to_string()),
+        })?;
+        positive("pixels.gate_px", self.gate_px)?;
+        let Some(target) = target else {
+            return Ok(());
+        };
+        let (half, r) = (self.plate_side / 2.0, self.dot_radius);
+        for (i, p) in target.points.iter().enumerate() {
+            if p[0].abs() + r > half || p[1].abs() + r > half {
+                return Err(Error::invalid(
+                    "pixels.plate_side",
+                    format!(
+                        "dot {i} of radius {r} m does not fit on a plate of side {} m",
+                        self.plate_side
+                    ),
+                ));
+            }
+            if let Some(j) =
+                (i + 1..target.points.len()).find(|&j| (p - target.points[j]).norm() < 2.0 * r)
+            {
+                return Err(Error::invalid(
+                    "pixels.dot_radius",
+                    format!("dots {i} and {j} of radius {r} m overlap"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One dot hidden from the camera for `from ≤ t < to` (an `[[occlusions]]` entry): the renderer
+/// does not draw it (pixels mode), or the frame lacks that point (points mode).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Occlusion {
+    /// Index of the feature point (0-based, in the order of SPEC §3).
+    pub dot: usize,
+    /// Start (s).
+    pub from: f64,
+    /// End (s), exclusive.
+    pub to: f64,
+}
+
+impl Occlusion {
+    /// Whether the dot is hidden at time `t`.
+    pub fn hides_at(&self, t: f64) -> bool {
+        (self.from..self.to).contains(&t)
+    }
 }
 
 /// The arm model.
@@ -510,6 +687,37 @@ impl Scenario {
             },
         };
         let target = Target::square(self.target.side);
+        if self.lost_after_frames == 0 {
+            return Err(Error::invalid("lost_after_frames", "must be at least 1"));
+        }
+        // The plate and dots need only fit when they are drawn.
+        self.pixels
+            .validate(Some(&target).filter(|_| self.vision == VisionMode::Pixels))?;
+        for (k, o) in self.occlusions.iter().enumerate() {
+            if o.dot >= target.points.len() {
+                return Err(Error::invalid(
+                    format!("occlusions[{k}].dot"),
+                    format!(
+                        "the target has {} dots (0–{}), got {}",
+                        target.points.len(),
+                        target.points.len() - 1,
+                        o.dot
+                    ),
+                ));
+            }
+            if !(o.from.is_finite() && o.from >= 0.0) {
+                return Err(Error::invalid(
+                    format!("occlusions[{k}].from"),
+                    format!("must be a non-negative time, got {}", o.from),
+                ));
+            }
+            if !(o.to.is_finite() && o.to > o.from) {
+                return Err(Error::invalid(
+                    format!("occlusions[{k}].to"),
+                    format!("must be a time after `from` = {}, got {}", o.from, o.to),
+                ));
+            }
+        }
         let g_wc = Pose::from_rotvec(Vector3::from(c.position), Vector3::from(c.rotation_vector));
         let g_d = self.reference.pose();
         let g_wo0 = match (
@@ -820,6 +1028,72 @@ mod tests {
             assert!(
                 err.contains(field),
                 "editing `{to}`: expected an error naming {field}, got: {err}"
+            );
+        }
+    }
+
+    #[test]
+    fn vision_defaults_to_points_and_parses_pixels_settings_and_occlusions() {
+        let s = paper();
+        assert_eq!(s.vision, VisionMode::Points);
+        assert_eq!(s.lost_after_frames, 10);
+        assert_eq!(s.pixels, PixelsSpec::default());
+        assert!(s.occlusions.is_empty());
+        let s = with(|t| {
+            *t = t.replace(
+                "seed = 0",
+                "seed = 0\nvision = \"pixels\"\nlost_after_frames = 25\n\
+                 [pixels]\nnoise_sigma = 2.0\ngate_px = 15.0\n\
+                 [[occlusions]]\ndot = 3\nfrom = 0.5\nto = 0.6\n",
+            )
+        })
+        .expect("valid");
+        assert_eq!(s.vision, VisionMode::Pixels);
+        assert_eq!(s.lost_after_frames, 25);
+        assert_eq!(s.pixels.noise_sigma, 2.0);
+        assert_eq!(s.pixels.gate_px, 15.0);
+        assert_eq!(s.pixels.dot_radius, PixelsSpec::default().dot_radius);
+        assert_eq!(
+            s.occlusions,
+            vec![Occlusion {
+                dot: 3,
+                from: 0.5,
+                to: 0.6
+            }]
+        );
+        assert!(s.occlusions[0].hides_at(0.5) && !s.occlusions[0].hides_at(0.6));
+        let back = Scenario::from_toml(&s.to_toml(), "round trip").expect("valid");
+        assert_eq!(s, back);
+    }
+
+    #[test]
+    fn bad_vision_settings_are_named() {
+        let cases: [(&str, &str); 8] = [
+            ("vision = \"camera\"", "vision"),
+            ("[pixels]\ndot_radius = -0.01", "pixels.dot_radius"),
+            ("[pixels]\ndot_raduis = 0.01", "dot_raduis"),
+            ("[pixels]\ngate_px = 0.0", "pixels.gate_px"),
+            (
+                "vision = \"pixels\"\n[pixels]\nplate_side = 0.1",
+                "pixels.plate_side",
+            ),
+            ("lost_after_frames = 0", "lost_after_frames"),
+            (
+                "[[occlusions]]\ndot = 4\nfrom = 0.0\nto = 1.0",
+                "occlusions[0].dot",
+            ),
+            (
+                "[[occlusions]]\ndot = 1\nfrom = 1.0\nto = 0.5",
+                "occlusions[0].to",
+            ),
+        ];
+        for (insert, field) in cases {
+            let err = with(|t| *t = t.replace("seed = 0", &format!("seed = 0\n{insert}\n")))
+                .expect_err(insert)
+                .to_string();
+            assert!(
+                err.contains(field),
+                "inserting `{insert}`: expected an error naming {field}, got: {err}"
             );
         }
     }

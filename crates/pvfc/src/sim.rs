@@ -4,7 +4,33 @@
 //! Time advances in plant steps (RK4, torque held). At each instant the events run in the
 //! order a real system would see them: camera frame → controller update → servo (torque).
 //! - **Camera**: a frame is taken at the first plant step at or after each multiple of
-//!   `camera_period`; it holds the true projected features plus seeded Gaussian pixel noise.
+//!   `camera_period`. A frame is first lost with probability `noise.frame_drop_rate`; then it is
+//!   *out of view* when a feature point of the true `g_co` projects outside the image or behind
+//!   the camera. Otherwise its features come from the scenario's `vision` mode:
+//!   - `points`: the true projected features plus seeded Gaussian noise of `noise.pixel_sigma`;
+//!     a dot hidden by an `[[occlusions]]` entry makes the frame a vision failure (`missing[i]`).
+//!   - `pixels`: an 8-bit frame of the camera's size is rendered from the true `g_co`
+//!     ([`render_frame`] with the `[pixels]` settings; hidden dots are not drawn; sensor noise
+//!     from its own stream seeded by `seed`), the dots are detected ([`detect_blobs`]) and
+//!     assigned by a [`FeatureTracker`] (acquisition by the square's geometry, then gated
+//!     matching against `f̄`, the features predicted from the observer's current `ḡ_co`). The
+//!     frame's features are the assigned centroids: **`noise.pixel_sigma` is not added** (the
+//!     measurement noise is the renderer's `pixels.noise_sigma`, in grey levels). When the dots
+//!     cannot all be assigned (a missing, extra or ambiguous dot, or no prediction) the frame is
+//!     a vision failure, counted in `frames_vision_failed` by [`VisionFailure::code`] and logged.
+//!     With [`SimOptions::save_frames`] every k-th rendered frame is written as a PNG with the
+//!     detections and `f̄` drawn.
+//!
+//!   A bad frame (lost, out of view, vision failure) gives the controller nothing new: later
+//!   updates count as `visual_updates_skipped` once the last good frame is older than
+//!   `timing.max_frame_age`.
+//! - **Lost target**: after `lost_after_frames` bad frames in a row (either mode) the target is
+//!   lost (`events.target_lost_at`, logged) and the arm is stopped for the rest of the run: the
+//!   controller is no longer consulted and the command is `u_c = u̇_c = 0` (so `q̇_d = q̈_d = 0`),
+//!   `u_e = 0` (the observer stops), `e_c` held at 0 (no pose feedback in (16)) and
+//!   `u_ξ = −K_ξ ξ = −K_ξ q̇` with the passivity gains: (16) becomes `τ = g(q) − K_ξ q̇`, pure
+//!   damping. Frames are no longer processed, and the arm stays stopped even if the target
+//!   comes back into view (re-engaging is left to the operator). The run completes normally.
 //! - **Controller update** (every `control_period`): the visual loop computes `e_e` from the
 //!   most recent frame and the current estimate `ḡ_co` (eq. 9, 13), the control error `e_c`
 //!   from eq. (12), then asks the controller for `u_c`, its rate `u̇_c`, `u_e` and `u_ξ`.
@@ -23,12 +49,17 @@
 //!   evaluated here from the current ξ.
 
 use crate::arm::{rk4_step_with, Manipulator};
+use crate::camera::Target;
 use crate::error::Error;
 use crate::error_system::{energy, stage_cost, ErrorInput, ErrorState};
 use crate::observer::{control_error, VisualMotionObserver};
-use crate::scenario::{Scenario, World};
+use crate::scenario::{Scenario, VisionMode, World};
 use crate::se3::{error_vector, Pose};
 use crate::torque::{reference_acceleration, reference_velocity, torque_law, JointReference};
+use crate::vision::{
+    detect_blobs, features_to_pixels, render_frame, save_frame_with_detections, DetectSettings,
+    FeatureTracker, RenderSettings, VisionError, VisionFailure,
+};
 use nalgebra::{DVector, Vector6};
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
@@ -200,17 +231,30 @@ pub struct Record {
 pub struct EventCounts {
     /// Controller updates.
     pub control_updates: usize,
-    /// Camera frames taken.
+    /// Camera frames taken (after the target is lost, frames are still counted but not
+    /// processed).
     pub camera_frames: usize,
     /// Frames lost (the scenario's `noise.frame_drop_rate`).
     pub frames_dropped: usize,
     /// Frames in which a feature point was outside the image or behind the camera.
     pub frames_out_of_view: usize,
+    /// Frames without a feature vector because the dots could not all be assigned (pixels mode:
+    /// a missing, extra or ambiguous dot, or no prediction `f̄`; either mode: an occluded dot).
+    pub frames_vision_failed: usize,
+    /// [`frames_vision_failed`](Self::frames_vision_failed) by [`VisionFailure::code`].
+    pub vision_failures: std::collections::BTreeMap<String, usize>,
+    /// Longest run of consecutive bad frames (dropped, out of view or vision failure).
+    pub max_bad_frames_in_row: usize,
     /// Controller updates without a usable frame: the visual update was skipped (`e_e = 0`,
     /// the observer coasts on its model).
     pub visual_updates_skipped: usize,
     /// Updates where eq. (13) had to clamp ‖e_R,ee‖ > 1.
     pub estimate_clamped: usize,
+    /// When `lost_after_frames` bad frames in a row declared the target lost (s); from then on
+    /// the arm is stopped.
+    pub target_lost_at: Option<f64>,
+    /// Annotated frames written (`SimOptions::save_frames`).
+    pub frames_saved: usize,
     /// The first events, with their times (at most [`MAX_LOGGED_EVENTS`]).
     pub log: Vec<String>,
 }
@@ -255,6 +299,23 @@ pub struct RunResult {
     pub wall_time_s: f64,
 }
 
+/// Where annotated camera frames go (pixels mode only).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SaveFrames {
+    /// Directory; it must exist. Files are `frame_NNNNNN.png`, numbered by camera frame.
+    pub dir: std::path::PathBuf,
+    /// Every k-th camera frame (k ≥ 1) is written, starting with frame 0.
+    pub every: usize,
+}
+
+/// Options of [`simulate_with`] that are not part of the scenario.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SimOptions {
+    /// Write rendered frames with the detections (red +, green boxes) and the predicted
+    /// features `f̄` (blue ×) drawn, via [`save_frame_with_detections`].
+    pub save_frames: Option<SaveFrames>,
+}
+
 /// Tolerance on single-step increases of V for `energy_nonincreasing`: 1e−9 · V(0). The
 /// controller is sampled, so V may rise by round-off-sized amounts where it is nearly flat.
 pub const ENERGY_TOLERANCE: f64 = 1e-9;
@@ -268,10 +329,150 @@ pub fn integral_cost(records: &[Record], horizon: f64) -> f64 {
         .sum()
 }
 
+/// What one camera frame yielded.
+enum FrameOutcome {
+    /// A feature vector `f` for the observer.
+    Features(DVector<f64>),
+    /// Lost in transmission (`noise.frame_drop_rate`).
+    Dropped,
+    /// A feature point outside the image or behind the camera (the reason).
+    OutOfView(String),
+    /// The dots could not all be assigned.
+    Vision(VisionFailure),
+}
+
+/// The pixels-mode camera: renderer, detector and correspondence, with its own seeded noise.
+struct PixelCamera {
+    render: RenderSettings,
+    detect: DetectSettings,
+    tracker: FeatureTracker,
+    rng: rand::rngs::StdRng,
+}
+
+/// Seed offset of the renderer's noise stream, so frame drops draw the same numbers in both
+/// vision modes.
+const RENDER_SEED: u64 = 0x5049_5845_4c53; // "PIXELS"
+
+/// Takes frame number `index` of the true pose `g_co` at time `t` (see the module docs).
+#[allow(clippy::too_many_arguments)]
+fn capture(
+    scenario: &Scenario,
+    world: &World,
+    pixels: Option<&mut PixelCamera>,
+    observer: &VisualMotionObserver,
+    g_co: &Pose<f64>,
+    t: f64,
+    index: usize,
+    rng: &mut rand::rngs::StdRng,
+    noise: &Normal<f64>,
+    save: Option<&SaveFrames>,
+    events: &mut EventCounts,
+) -> Result<FrameOutcome, Error> {
+    let dropped = scenario.noise.frame_drop_rate > 0.0
+        && rng.random::<f64>() < scenario.noise.frame_drop_rate;
+    if dropped {
+        return Ok(FrameOutcome::Dropped);
+    }
+    let (camera, target) = (&world.camera, &world.target);
+    let projected = camera
+        .project(g_co, target)
+        .ok()
+        .filter(|f| (0..target.points.len()).all(|i| camera.in_image([f[2 * i], f[2 * i + 1]])));
+    let Some(mut f) = projected else {
+        return Ok(FrameOutcome::OutOfView(
+            "a feature point is outside the image or behind the camera".into(),
+        ));
+    };
+    let mut hidden: Vec<usize> = scenario
+        .occlusions
+        .iter()
+        .filter(|o| o.hides_at(t))
+        .map(|o| o.dot)
+        .collect();
+    hidden.sort_unstable();
+    hidden.dedup();
+    let Some(cam) = pixels else {
+        // Points mode: an occluded point leaves the frame without a full feature vector.
+        if !hidden.is_empty() {
+            return Ok(FrameOutcome::Vision(VisionFailure::Missing {
+                points: hidden,
+            }));
+        }
+        if scenario.noise.pixel_sigma > 0.0 {
+            for v in f.iter_mut() {
+                *v += noise.sample(rng);
+            }
+        }
+        return Ok(FrameOutcome::Features(f));
+    };
+    // Pixels mode: draw the visible dots, detect, and assign against f̄ at the current estimate.
+    let visible = Target {
+        points: (0..target.points.len())
+            .filter(|i| !hidden.contains(i))
+            .map(|i| target.points[i])
+            .collect(),
+    };
+    let image = match render_frame(camera, g_co, &visible, &cam.render, &mut cam.rng) {
+        Ok(image) => image,
+        // The plate or a dot's rim behind the camera, or the plate seen edge-on.
+        Err(VisionError::Model(e)) => return Ok(FrameOutcome::OutOfView(e.to_string())),
+        Err(VisionError::InvalidSetting { field, message }) if field == "g_co" => {
+            return Ok(FrameOutcome::OutOfView(message))
+        }
+        Err(e) => return Err(Error::invalid("pixels", e.to_string())),
+    };
+    let detection = detect_blobs(&image, &cam.detect);
+    let f_bar = observer.predicted_features(camera, target).ok();
+    let assigned = cam
+        .tracker
+        .assign(&detection.blobs, f_bar.as_ref(), camera, target);
+    if let Some(save) = save.filter(|s| index.is_multiple_of(s.every)) {
+        let path = save.dir.join(format!("frame_{index:06}.png"));
+        let predicted = f_bar
+            .as_ref()
+            .map(|f| features_to_pixels(camera, f))
+            .unwrap_or_default();
+        save_frame_with_detections(&path, &image, &detection.blobs, &predicted).map_err(|e| {
+            Error::Output {
+                path: path.display().to_string(),
+                message: e.to_string(),
+            }
+        })?;
+        events.frames_saved += 1;
+    }
+    Ok(match assigned {
+        Ok(m) => FrameOutcome::Features(m.features),
+        Err(failure) => FrameOutcome::Vision(failure),
+    })
+}
+
+/// The command once the target is lost: zero desired velocity (`u_c = u̇_c = 0`, so
+/// `q̇_d = q̈_d = 0`), no observer motion (`u_e = 0`) and joint damping `u_ξ = −K_ξ q̇`.
+fn stop_command(k_xi: &[f64]) -> Command {
+    Command {
+        u_xi: JointInput::Feedback(DVector::from_row_slice(k_xi)),
+        u_c: Vector6::zeros(),
+        u_c_rate: Vector6::zeros(),
+        u_e: Vector6::zeros(),
+        residual: None,
+        update_us: None,
+    }
+}
+
 /// Runs a scenario in closed loop with `controller`, calling `progress(fraction)` as it goes.
 pub fn simulate(
     scenario: &Scenario,
     controller: &mut dyn Controller,
+    progress: impl FnMut(f64),
+) -> Result<RunResult, Error> {
+    simulate_with(scenario, controller, &SimOptions::default(), progress)
+}
+
+/// [`simulate`] with options (annotated frames).
+pub fn simulate_with(
+    scenario: &Scenario,
+    controller: &mut dyn Controller,
+    options: &SimOptions,
     mut progress: impl FnMut(f64),
 ) -> Result<RunResult, Error> {
     let started = std::time::Instant::now();
@@ -285,6 +486,26 @@ pub fn simulate(
     let mut rng = rand::rngs::StdRng::seed_from_u64(scenario.seed);
     let noise = Normal::new(0.0, scenario.noise.pixel_sigma.max(0.0))
         .map_err(|e| Error::invalid("noise.pixel_sigma", e.to_string()))?;
+    let mut pixels = match scenario.vision {
+        VisionMode::Points => None,
+        VisionMode::Pixels => Some(PixelCamera {
+            render: scenario.pixels.render_settings(),
+            detect: scenario.pixels.detect_settings(),
+            tracker: FeatureTracker::new(scenario.pixels.correspondence_settings()),
+            rng: rand::rngs::StdRng::seed_from_u64(scenario.seed ^ RENDER_SEED),
+        }),
+    };
+    if let Some(save) = &options.save_frames {
+        if pixels.is_none() {
+            return Err(Error::invalid(
+                "save_frames",
+                "frames are rendered only with vision = \"pixels\"",
+            ));
+        }
+        if save.every == 0 {
+            return Err(Error::invalid("save_frames.every", "must be at least 1"));
+        }
+    }
 
     let mut q = world.q0.clone();
     let mut dq = world.dq0.clone();
@@ -303,54 +524,79 @@ pub fn simulate(
     let mut events = EventCounts::default();
     let mut max_energy_increase = f64::NEG_INFINITY;
     let mut last_energy: Option<f64> = None;
+    let mut bad_in_row = 0usize;
     let report_every = (total_steps / 200).max(1);
 
     for step in 0..=total_steps {
         let t = step as f64 * h;
         let g_wo = world.target_pose(t);
-        // Camera frame: true features + noise, unless lost or out of view.
+        // Camera frame (not processed once the target is lost).
         if t + 1e-12 >= next_frame_time {
+            let index = events.camera_frames;
             events.camera_frames += 1;
-            let g_co = world.g_wc.inverse() * g_wo;
-            let dropped = scenario.noise.frame_drop_rate > 0.0
-                && rng.random::<f64>() < scenario.noise.frame_drop_rate;
-            let projected = world.camera.project(&g_co, &world.target).ok().filter(|f| {
-                (0..world.target.points.len())
-                    .all(|i| world.camera.in_image([f[2 * i], f[2 * i + 1]]))
-            });
-            match projected {
-                _ if dropped => {
-                    events.frames_dropped += 1;
-                    events.note(format!("t = {t:.4} s: frame lost"));
-                }
-                Some(mut f) => {
-                    if scenario.noise.pixel_sigma > 0.0 {
-                        for v in f.iter_mut() {
-                            *v += noise.sample(&mut rng);
-                        }
-                    }
-                    frames.push_back(Frame {
+            if events.target_lost_at.is_none() {
+                let g_co = world.g_wc.inverse() * g_wo;
+                let outcome = capture(
+                    scenario,
+                    &world,
+                    pixels.as_mut(),
+                    &observer,
+                    &g_co,
+                    t,
+                    index,
+                    &mut rng,
+                    &noise,
+                    options.save_frames.as_ref(),
+                    &mut events,
+                )?;
+                let usable = matches!(outcome, FrameOutcome::Features(_));
+                match outcome {
+                    FrameOutcome::Features(features) => frames.push_back(Frame {
                         taken: t,
                         available: t + timing.camera_latency,
-                        features: f,
-                    });
+                        features,
+                    }),
+                    FrameOutcome::Dropped => {
+                        events.frames_dropped += 1;
+                        events.note(format!("t = {t:.4} s: frame lost"));
+                    }
+                    FrameOutcome::OutOfView(why) => {
+                        events.frames_out_of_view += 1;
+                        events.note(format!("t = {t:.4} s: {why}"));
+                    }
+                    FrameOutcome::Vision(failure) => {
+                        events.frames_vision_failed += 1;
+                        *events.vision_failures.entry(failure.code()).or_default() += 1;
+                        events.note(format!(
+                            "t = {t:.4} s: vision failure {}: {failure}; frame not used",
+                            failure.code()
+                        ));
+                    }
                 }
-                None => {
-                    events.frames_out_of_view += 1;
+                bad_in_row = if usable { 0 } else { bad_in_row + 1 };
+                events.max_bad_frames_in_row = events.max_bad_frames_in_row.max(bad_in_row);
+                if bad_in_row >= scenario.lost_after_frames {
+                    events.target_lost_at = Some(t);
                     events.note(format!(
-                        "t = {t:.4} s: a feature point is outside the image or behind the camera"
+                        "t = {t:.4} s: target lost after {bad_in_row} bad frames in a row; \
+                         the arm is stopped (zero desired velocity)"
                     ));
+                    command = Some(stop_command(&scenario.passivity.k_xi));
+                    command_time = t;
+                    e_c_held = Vector6::zeros();
+                    e_e_held = Vector6::zeros();
                 }
             }
             while next_frame_time <= t + 1e-12 {
                 next_frame_time += timing.camera_period;
             }
         }
+        let stopped = events.target_lost_at.is_some();
         while frames.front().is_some_and(|f| f.available <= t + 1e-12) {
             latest = frames.pop_front();
         }
         // Controller update: the visual loop on the most recent usable frame.
-        if step % control_every == 0 {
+        if step % control_every == 0 && !stopped {
             let usable = latest.as_ref().filter(|f| t - f.taken <= max_age + 1e-12);
             let est = match usable {
                 // A new frame: the visual correction, eq. (9) and (13).
@@ -435,8 +681,15 @@ pub fn simulate(
         // Servo.
         if step % servo_every == 0 {
             let u_c = cmd.u_c + cmd.u_c_rate * (t - command_time);
-            let dq_d = reference_velocity(arm, &q, &world.g_d, &u_c)?;
-            let ddq_d = reference_acceleration(arm, &q, &dq, &world.g_d, &u_c, &cmd.u_c_rate)?;
+            // Stopped: q̇_d = q̈_d = 0 exactly (J_b† is not needed, so a singular pose is fine).
+            let (dq_d, ddq_d) = if stopped {
+                (DVector::zeros(arm.dof()), DVector::zeros(arm.dof()))
+            } else {
+                (
+                    reference_velocity(arm, &q, &world.g_d, &u_c)?,
+                    reference_acceleration(arm, &q, &dq, &world.g_d, &u_c, &cmd.u_c_rate)?,
+                )
+            };
             let xi = &dq - &dq_d;
             let reference = JointReference {
                 velocity: dq_d,

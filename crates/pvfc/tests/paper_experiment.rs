@@ -129,6 +129,8 @@ fn a_target_leaving_the_image_is_counted_and_the_run_goes_on() {
         q[1] = vec![2.5, -2.5];
         q[2] = vec![2.5, -2.5];
     }
+    // Coasting, not the lost-target stop (see the next test): never declare the target lost.
+    s.lost_after_frames = usize::MAX;
     let mut c = PassivityController::new(s.passivity.clone());
     let run = simulate(&s, &mut c, |_| {}).expect("runs");
     let ev = &run.events;
@@ -145,4 +147,34 @@ fn a_target_leaving_the_image_is_counted_and_the_run_goes_on() {
     // Once the target is back in view and at rest, the arm recovers.
     let e = error_at(&run, 5.0 - 1e-9);
     assert!(e < 0.01, "error {e} at the end");
+}
+
+#[test]
+fn a_target_out_of_view_for_lost_after_frames_frames_is_lost_and_the_arm_stops() {
+    let mut s = scenario();
+    if let Some(TargetMotion::JointPath { q, .. }) = &mut s.target.motion {
+        q[1] = vec![2.5, -2.5];
+        q[2] = vec![2.5, -2.5];
+    }
+    s.duration = 3.0;
+    let mut c = PassivityController::new(s.passivity.clone());
+    let run = simulate(&s, &mut c, |_| {}).expect("runs, without an error");
+    let ev = &run.events;
+    let lost = ev.target_lost_at.expect("lost");
+    assert_eq!(ev.frames_out_of_view, s.lost_after_frames, "{ev:?}");
+    assert_eq!(ev.max_bad_frames_in_row, s.lost_after_frames);
+    // Frames keep being counted but are no longer processed.
+    assert_eq!(ev.camera_frames, 181);
+    let last = run.records.last().expect("records");
+    assert!((last.t - 3.0).abs() < 1e-9, "the run completes");
+    assert!(
+        last.dq.norm() < 1e-3,
+        "the arm is stopped: |q̇| = {} at the end (target lost at {lost} s)",
+        last.dq.norm()
+    );
+    // It stays stopped although the target comes back into view during 2.15–3.4 s.
+    let later = run.records.iter().filter(|r| r.t > lost + 0.5);
+    assert!(later
+        .clone()
+        .all(|r| r.dq.norm() < 0.05 && r.e_c.norm() == 0.0));
 }
