@@ -24,7 +24,7 @@ use crate::camera::{Camera, Target, MIN_DEPTH};
 use crate::se3::Pose;
 use image::GrayImage;
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
-use rand::Rng;
+use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
 /// Half the diagonal of a unit pixel: a pixel whose centre is farther than this from a shape's
@@ -354,10 +354,19 @@ impl ConvexPolygon {
         if d < -HALF_DIAGONAL {
             return 0.0;
         }
+        // Only the edges passing near this pixel decide its samples: every sample is inside
+        // the others' half-planes (distance > ½√2 from the centre). Usually one edge is left.
+        let near: Vec<(Vector2<f64>, f64)> = self
+            .edges
+            .iter()
+            .copied()
+            .filter(|(n, c)| n[0] * q[0] + n[1] * q[1] + c <= HALF_DIAGONAL)
+            .collect();
         let mut inside = 0u32;
         for &dy in offsets {
             for &dx in offsets {
-                if self.min_distance([q[0] + dx, q[1] + dy]) >= 0.0 {
+                let (x, y) = (q[0] + dx, q[1] + dy);
+                if near.iter().all(|(n, c)| n[0] * x + n[1] * y + c >= 0.0) {
                     inside += 1;
                 }
             }
@@ -536,9 +545,13 @@ pub fn render_frame<R: Rng + ?Sized>(
                 let k = (v as usize) * (width as usize) + canvas.u0 as usize;
                 levels[k..k + row.len()].copy_from_slice(row);
             }
+            // One draw from `rng` seeds a fast generator for the frame's W·H samples (ChaCha
+            // took as long as the Gaussian sampling itself); the frame stays a function of the
+            // caller's rng state.
+            let mut fast = rand::rngs::SmallRng::seed_from_u64(rng.random());
             levels
                 .iter()
-                .map(|&x| quantize(x + n.sample(rng)))
+                .map(|&x| quantize(x + n.sample(&mut fast)))
                 .collect()
         }
         None => {
