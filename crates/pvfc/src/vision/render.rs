@@ -339,6 +339,22 @@ impl ConvexPolygon {
         Self { edges }
     }
 
+    /// The interval of x where `n·(x, y) + c ≥ t` for every edge, on the line at height y.
+    fn row_span(&self, y: f64, t: f64) -> Option<(f64, f64)> {
+        let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+        for (n, c) in &self.edges {
+            let rest = t - c - n[1] * y;
+            if n[0] > 0.0 {
+                lo = lo.max(rest / n[0]);
+            } else if n[0] < 0.0 {
+                hi = hi.min(rest / n[0]);
+            } else if rest > 0.0 {
+                return None;
+            }
+        }
+        (lo <= hi).then_some((lo, hi))
+    }
+
     fn min_distance(&self, q: [f64; 2]) -> f64 {
         self.edges
             .iter()
@@ -500,8 +516,21 @@ pub fn render_frame<R: Rng + ?Sized>(
     let offsets = sample_offsets(settings.supersampling);
     let plate = ConvexPolygon::new(&plate_px);
     for v in pixel_range(vmin, vmax, height) {
-        for u in pixel_range(umin, umax, width) {
-            let cov = plate.coverage([u as f64 + 0.5, v as f64 + 0.5], &offsets);
+        let y = v as f64 + 0.5;
+        // Per row, only pixel centres within ½√2 of the plate can be covered, and those more
+        // than ½√2 inside are covered fully; both spans are widened/narrowed by 1 px so that
+        // round-off cannot change a pixel: the ones left go through the exact test.
+        let Some((a, b)) = plate.row_span(y, -HALF_DIAGONAL) else {
+            continue;
+        };
+        let inner = plate.row_span(y, HALF_DIAGONAL);
+        let cols = pixel_range(umin.max(a - 1.5), umax.min(b + 1.5), width);
+        for u in cols {
+            let x = u as f64 + 0.5;
+            let cov = match inner {
+                Some((c, d)) if x >= c + 1.0 && x <= d - 1.0 => 1.0,
+                _ => plate.coverage([x, y], &offsets),
+            };
             if cov > 0.0 {
                 canvas.add(u, v, (plate_level - bg) * cov);
             }
