@@ -349,8 +349,9 @@ struct PixelCamera {
     rng: rand::rngs::StdRng,
 }
 
-/// Seed offset of the renderer's noise stream, so frame drops draw the same numbers in both
-/// vision modes.
+/// Seed offset of the renderer's own noise stream: its W·H samples per frame do not shift the
+/// frame-drop draws of the main stream (with `noise.pixel_sigma = 0`, both vision modes drop the
+/// same frames).
 const RENDER_SEED: u64 = 0x5049_5845_4c53; // "PIXELS"
 
 /// Takes frame number `index` of the true pose `g_co` at time `t` (see the module docs).
