@@ -24,7 +24,7 @@ use crate::camera::{Camera, Target, MIN_DEPTH};
 use crate::se3::Pose;
 use image::GrayImage;
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
-use rand::Rng;
+use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
 /// Half the diagonal of a unit pixel: a pixel whose centre is farther than this from a shape's
@@ -339,6 +339,22 @@ impl ConvexPolygon {
         Self { edges }
     }
 
+    /// The interval of x where `n·(x, y) + c ≥ t` for every edge, on the line at height y.
+    fn row_span(&self, y: f64, t: f64) -> Option<(f64, f64)> {
+        let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+        for (n, c) in &self.edges {
+            let rest = t - c - n[1] * y;
+            if n[0] > 0.0 {
+                lo = lo.max(rest / n[0]);
+            } else if n[0] < 0.0 {
+                hi = hi.min(rest / n[0]);
+            } else if rest > 0.0 {
+                return None;
+            }
+        }
+        (lo <= hi).then_some((lo, hi))
+    }
+
     fn min_distance(&self, q: [f64; 2]) -> f64 {
         self.edges
             .iter()
@@ -354,10 +370,19 @@ impl ConvexPolygon {
         if d < -HALF_DIAGONAL {
             return 0.0;
         }
+        // Only the edges passing near this pixel decide its samples: every sample is inside
+        // the others' half-planes (distance > ½√2 from the centre). Usually one edge is left.
+        let near: Vec<(Vector2<f64>, f64)> = self
+            .edges
+            .iter()
+            .copied()
+            .filter(|(n, c)| n[0] * q[0] + n[1] * q[1] + c <= HALF_DIAGONAL)
+            .collect();
         let mut inside = 0u32;
         for &dy in offsets {
             for &dx in offsets {
-                if self.min_distance([q[0] + dx, q[1] + dy]) >= 0.0 {
+                let (x, y) = (q[0] + dx, q[1] + dy);
+                if near.iter().all(|(n, c)| n[0] * x + n[1] * y + c >= 0.0) {
                     inside += 1;
                 }
             }
@@ -491,8 +516,21 @@ pub fn render_frame<R: Rng + ?Sized>(
     let offsets = sample_offsets(settings.supersampling);
     let plate = ConvexPolygon::new(&plate_px);
     for v in pixel_range(vmin, vmax, height) {
-        for u in pixel_range(umin, umax, width) {
-            let cov = plate.coverage([u as f64 + 0.5, v as f64 + 0.5], &offsets);
+        let y = v as f64 + 0.5;
+        // Per row, only pixel centres within ½√2 of the plate can be covered, and those more
+        // than ½√2 inside are covered fully; both spans are widened/narrowed by 1 px so that
+        // round-off cannot change a pixel: the ones left go through the exact test.
+        let Some((a, b)) = plate.row_span(y, -HALF_DIAGONAL) else {
+            continue;
+        };
+        let inner = plate.row_span(y, HALF_DIAGONAL);
+        let cols = pixel_range(umin.max(a - 1.5), umax.min(b + 1.5), width);
+        for u in cols {
+            let x = u as f64 + 0.5;
+            let cov = match inner {
+                Some((c, d)) if x >= c + 1.0 && x <= d - 1.0 => 1.0,
+                _ => plate.coverage([x, y], &offsets),
+            };
             if cov > 0.0 {
                 canvas.add(u, v, (plate_level - bg) * cov);
             }
@@ -536,9 +574,13 @@ pub fn render_frame<R: Rng + ?Sized>(
                 let k = (v as usize) * (width as usize) + canvas.u0 as usize;
                 levels[k..k + row.len()].copy_from_slice(row);
             }
+            // One draw from `rng` seeds a fast generator for the frame's W·H samples (ChaCha
+            // took as long as the Gaussian sampling itself); the frame stays a function of the
+            // caller's rng state.
+            let mut fast = rand::rngs::SmallRng::seed_from_u64(rng.random());
             levels
                 .iter()
-                .map(|&x| quantize(x + n.sample(rng)))
+                .map(|&x| quantize(x + n.sample(&mut fast)))
                 .collect()
         }
         None => {
