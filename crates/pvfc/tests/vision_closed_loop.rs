@@ -156,9 +156,7 @@ fn paper_experiment_through_pixels_tracks_like_points() {
 /// One dot hidden for 0.1 s mid-run (paper-experiment, 60 frames/s, 1.2–1.3 s: the arm is
 /// settling after the first motion): those frames are vision failures (`missing[2]`), the
 /// observer coasts, the target is not lost (6 < 10 frames), and the arm settles as without the
-/// occlusion. (Measured, not asserted: the same 0.1 s occlusion *during* the motion, 0.4–0.5 s,
-/// makes the receding-horizon controller diverge at ≈ 0.59 s in both vision modes, while 0.05 s
-/// is absorbed; the passivity law survives both.)
+/// occlusion. (The same occlusion during the motion: the next test.)
 #[test]
 fn a_dot_hidden_for_a_tenth_of_a_second_is_skipped_and_the_arm_still_converges() {
     let mut s = load("paper-experiment");
@@ -212,6 +210,32 @@ fn a_dot_hidden_for_a_tenth_of_a_second_is_skipped_and_the_arm_still_converges()
         e < 0.15 * moving && (e - e0).abs() < 0.05 * e0,
         "settled position error {e} with the occlusion vs {e0} without ({moving} during the motion)"
     );
+}
+
+/// A dot hidden for 0.1 s *while the target moves* (0.4–0.5 s): the receding-horizon controller
+/// coasts through it and still tracks and settles, in both vision modes. (Before `u_c` was held
+/// continuous between updates — `rhc::UcHold` — this run diverged at ≈ 0.59 s.)
+#[test]
+fn a_dot_hidden_during_the_motion_does_not_derail_the_receding_horizon_controller() {
+    let mut s = load("paper-experiment");
+    s.duration = 2.15;
+    s.occlusions.push(Occlusion {
+        dot: 2,
+        from: 0.4,
+        to: 0.5,
+    });
+    for s in [s.clone(), pixels(&s)] {
+        let mut c = RhcController::from_scenario(&s, false).expect("valid");
+        let run = simulate(&s, &mut c, |_| {}).expect("runs");
+        let ev = &run.events;
+        assert_eq!(ev.frames_vision_failed, 6, "{:?}: {ev:?}", s.vision);
+        assert!(ev.target_lost_at.is_none());
+        assert_eq!(c.stats().fallbacks, 0, "{:?}", s.vision);
+        let moving = max_position_error(&run, 0.0, 0.85);
+        let settled = run.records.last().map_or(f64::NAN, position_error);
+        assert!(moving < 0.02, "{:?}: tracking error {moving} m", s.vision);
+        assert!(settled < 2e-3, "{:?}: settled error {settled} m", s.vision);
+    }
 }
 
 /// The same in the paper's static-target simulation with its 1 ms camera, in points mode (the
