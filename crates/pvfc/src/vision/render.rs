@@ -24,8 +24,7 @@ use crate::camera::{Camera, Target, MIN_DEPTH};
 use crate::se3::Pose;
 use image::GrayImage;
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
-use rand::{Rng, SeedableRng};
-use rand_distr::{Distribution, Normal};
+use rand::{Rng, RngCore, SeedableRng};
 
 /// Half the diagonal of a unit pixel: a pixel whose centre is farther than this from a shape's
 /// boundary lies wholly on one side of it.
@@ -554,51 +553,112 @@ pub fn render_frame<R: Rng + ?Sized>(
 
     // Round half up; `as u8` truncates, and the value is non-negative after the clamp.
     let quantize = |x: f64| (x.clamp(0.0, 255.0) + 0.5) as u8;
-    let noise = if settings.noise_sigma > 0.0 {
-        Some(
-            Normal::new(0.0, settings.noise_sigma)
-                .map_err(|e| VisionError::invalid("render.noise_sigma", e.to_string()))?,
-        )
-    } else {
-        None
-    };
+    if !(settings.noise_sigma.is_finite() && settings.noise_sigma >= 0.0) {
+        return Err(VisionError::invalid(
+            "render.noise_sigma",
+            format!("must be non-negative, got {}", settings.noise_sigma),
+        ));
+    }
     let n_pixels = (width as usize) * (height as usize);
-    let pixels: Vec<u8> = match &noise {
-        Some(n) => {
-            let mut levels = vec![bg; n_pixels];
-            for (row, v) in canvas
-                .data
-                .chunks_exact(canvas.w.max(1) as usize)
-                .zip(canvas.v0..)
-            {
-                let k = (v as usize) * (width as usize) + canvas.u0 as usize;
-                levels[k..k + row.len()].copy_from_slice(row);
-            }
-            // One draw from `rng` seeds a fast generator for the frame's W·H samples (ChaCha
-            // took as long as the Gaussian sampling itself); the frame stays a function of the
-            // caller's rng state.
-            let mut fast = rand::rngs::SmallRng::seed_from_u64(rng.random());
-            levels
-                .iter()
-                .map(|&x| quantize(x + n.sample(&mut fast)))
-                .collect()
+    let pixels: Vec<u8> = if settings.noise_sigma > 0.0 {
+        let mut levels = vec![bg; n_pixels];
+        for (row, v) in canvas
+            .data
+            .chunks_exact(canvas.w.max(1) as usize)
+            .zip(canvas.v0..)
+        {
+            let k = (v as usize) * (width as usize) + canvas.u0 as usize;
+            levels[k..k + row.len()].copy_from_slice(row);
         }
-        None => {
-            let mut pixels = vec![quantize(bg); n_pixels];
-            for (row, v) in canvas
-                .data
-                .chunks_exact(canvas.w.max(1) as usize)
-                .zip(canvas.v0..)
-            {
-                let k = (v as usize) * (width as usize) + canvas.u0 as usize;
-                for (p, &x) in pixels[k..k + row.len()].iter_mut().zip(row) {
-                    *p = quantize(x);
-                }
+        // One draw from `rng` seeds a fast generator for the frame's W·H samples (ChaCha
+        // took as long as the Gaussian sampling itself); the frame stays a function of the
+        // caller's rng state. Each 64-bit draw gives four 16-bit quantile indices into
+        // the standard normal's inverse CDF ([`normal_quantiles`]), a distribution that
+        // differs from the Gaussian only by its 2¹⁶-point quantisation (tails cut at ±4.32σ);
+        // it replaced a Gaussian sampler that dominated the frame time (`BENCHMARKS.md`).
+        let sigma = settings.noise_sigma;
+        let table = normal_quantiles();
+        let mut fast = rand::rngs::SmallRng::seed_from_u64(rng.random());
+        let mut out = Vec::with_capacity(levels.len());
+        for chunk in levels.chunks(4) {
+            let bits = fast.next_u64();
+            for (k, &x) in chunk.iter().enumerate() {
+                let z = table[((bits >> (16 * k)) & 0xffff) as usize];
+                out.push(quantize(x + sigma * z as f64));
             }
-            pixels
         }
+        out
+    } else {
+        let mut pixels = vec![quantize(bg); n_pixels];
+        for (row, v) in canvas
+            .data
+            .chunks_exact(canvas.w.max(1) as usize)
+            .zip(canvas.v0..)
+        {
+            let k = (v as usize) * (width as usize) + canvas.u0 as usize;
+            for (p, &x) in pixels[k..k + row.len()].iter_mut().zip(row) {
+                *p = quantize(x);
+            }
+        }
+        pixels
     };
     let img = GrayImage::from_raw(width, height, pixels)
         .ok_or_else(|| VisionError::invalid("camera.image_size", "frame buffer size mismatch"))?;
     Ok(img)
+}
+
+/// The standard normal's quantiles at the 2¹⁶ mid-probabilities `(i + ½)/2¹⁶`, computed once by
+/// Newton's method on `Φ(x) = ½ erfc(−x/√2)`: a uniform 16-bit index into it is a draw from the
+/// Gaussian quantised to 2¹⁶ equiprobable values.
+pub fn normal_quantiles() -> &'static [f32] {
+    static TABLE: std::sync::OnceLock<Vec<f32>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        const N: usize = 1 << 16;
+        let cdf = |x: f64| 0.5 * libm::erfc(-x / std::f64::consts::SQRT_2);
+        let pdf = |x: f64| (-0.5 * x * x).exp() / (2.0 * std::f64::consts::PI).sqrt();
+        let mut table = vec![0.0f32; N];
+        // Upper half by Newton from the previous quantile (increasing), lower half by symmetry.
+        let mut x = 0.0f64;
+        for i in N / 2..N {
+            let p = (i as f64 + 0.5) / N as f64;
+            for _ in 0..50 {
+                let step = (cdf(x) - p) / pdf(x);
+                x -= step;
+                if step.abs() < 1e-13 {
+                    break;
+                }
+            }
+            table[i] = x as f32;
+            table[N - 1 - i] = -(x as f32);
+        }
+        table
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::normal_quantiles;
+
+    #[test]
+    fn quantile_table_is_the_standard_normal() {
+        let t = normal_quantiles();
+        let n = t.len() as f64;
+        let cdf = |x: f64| 0.5 * libm::erfc(-x / std::f64::consts::SQRT_2);
+        for i in (0..t.len()).step_by(997) {
+            let p = (i as f64 + 0.5) / n;
+            // f32 storage: |ΔΦ| ≤ φ(x)·|Δx| with |Δx| ≤ 2⁻²⁴|x|.
+            assert!((cdf(t[i] as f64) - p).abs() < 1e-7, "i = {i}: {}", t[i]);
+        }
+        assert!(t.windows(2).all(|w| w[1] > w[0]), "increasing");
+        let mean = t.iter().map(|&z| z as f64).sum::<f64>() / n;
+        let var = t.iter().map(|&z| (z as f64).powi(2)).sum::<f64>() / n;
+        assert!(mean.abs() < 1e-9, "mean {mean}");
+        // Quantisation and the cut tails remove a little variance: measured 0.99998.
+        assert!((var - 1.0).abs() < 5e-4, "variance {var}");
+        assert!(
+            (t[t.len() - 1] - 4.3249).abs() < 1e-3,
+            "largest {}",
+            t[t.len() - 1]
+        );
+    }
 }
