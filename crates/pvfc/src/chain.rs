@@ -279,10 +279,10 @@ impl RigidInertia {
 /// Spatial inertia about a frame's origin, `[v; ω]` ordering, stored as `(m, h = m c, I_o)`:
 /// `I [v; ω] = [m v − h × ω; I_o ω + h × v]`, `I_o = I_c − m ĉ ĉ`. Additive in a common frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
-struct SpatialInertia<S: Real> {
-    m: S,
-    h: Vector3<S>,
-    i_o: Matrix3<S>,
+pub(crate) struct SpatialInertia<S: Real> {
+    pub(crate) m: S,
+    pub(crate) h: Vector3<S>,
+    pub(crate) i_o: Matrix3<S>,
 }
 
 impl SpatialInertia<f64> {
@@ -295,7 +295,7 @@ impl SpatialInertia<f64> {
         }
     }
 
-    fn lift<S: Real>(&self) -> SpatialInertia<S> {
+    pub(crate) fn lift<S: Real>(&self) -> SpatialInertia<S> {
         SpatialInertia {
             m: c(self.m),
             h: self.h.map(c),
@@ -305,7 +305,7 @@ impl SpatialInertia<f64> {
 }
 
 impl<S: Real> SpatialInertia<S> {
-    fn apply(&self, t: &Vector6<S>) -> Vector6<S> {
+    pub(crate) fn apply(&self, t: &Vector6<S>) -> Vector6<S> {
         let v = t.fixed_rows::<3>(0).into_owned();
         let w = t.fixed_rows::<3>(3).into_owned();
         let f = v * self.m - self.h.cross(&w);
@@ -315,7 +315,7 @@ impl<S: Real> SpatialInertia<S> {
 
     /// The same inertia about the parent's origin, `x` the body's pose in the parent:
     /// `h' = R h + m p`, `I_o' = R I_o Rᵀ − p̂ (Rh)^ − (Rh)^ p̂ − m p̂ p̂`.
-    fn expressed_in_parent(&self, x: &Pose<S>) -> Self {
+    pub(crate) fn expressed_in_parent(&self, x: &Pose<S>) -> Self {
         let rh = x.r * self.h;
         let ph = hat(&x.p);
         let rhh = hat(&rh);
@@ -326,19 +326,19 @@ impl<S: Real> SpatialInertia<S> {
         }
     }
 
-    fn add(&mut self, o: &Self) {
+    pub(crate) fn add(&mut self, o: &Self) {
         self.m += o.m;
         self.h += o.h;
         self.i_o += o.i_o;
     }
 }
 
-fn stack<S: Real>(a: &Vector3<S>, b: &Vector3<S>) -> Vector6<S> {
+pub(crate) fn stack<S: Real>(a: &Vector3<S>, b: &Vector3<S>) -> Vector6<S> {
     Vector6::new(a[0], a[1], a[2], b[0], b[1], b[2])
 }
 
 /// Motion cross product `a × b` for `[v; ω]` twists: `[ω_a × v_b + v_a × ω_b; ω_a × ω_b]`.
-fn cross_motion<S: Real>(a: &Vector6<S>, b: &Vector6<S>) -> Vector6<S> {
+pub(crate) fn cross_motion<S: Real>(a: &Vector6<S>, b: &Vector6<S>) -> Vector6<S> {
     let (va, wa) = (a.fixed_rows::<3>(0), a.fixed_rows::<3>(3));
     let (vb, wb) = (b.fixed_rows::<3>(0), b.fixed_rows::<3>(3));
     stack(&(wa.cross(&vb) + va.cross(&wb)), &wa.cross(&wb))
@@ -346,14 +346,14 @@ fn cross_motion<S: Real>(a: &Vector6<S>, b: &Vector6<S>) -> Vector6<S> {
 
 /// Force cross product `a ×* f` for a twist `a = [v; ω]` and a wrench `f = [f; n]`:
 /// `[ω × f; ω × n + v × f]` (`a ×* = −(a ×)ᵀ`).
-fn cross_force<S: Real>(a: &Vector6<S>, f: &Vector6<S>) -> Vector6<S> {
+pub(crate) fn cross_force<S: Real>(a: &Vector6<S>, f: &Vector6<S>) -> Vector6<S> {
     let (v, w) = (a.fixed_rows::<3>(0), a.fixed_rows::<3>(3));
     let (lin, ang) = (f.fixed_rows::<3>(0), f.fixed_rows::<3>(3));
     stack(&w.cross(&lin), &(w.cross(&ang) + v.cross(&lin)))
 }
 
 /// A wrench expressed in the child frame, expressed in the parent: `X⁻ᵀ f = [R f; R n + p × R f]`.
-fn force_to_parent<S: Real>(x: &Pose<S>, f: &Vector6<S>) -> Vector6<S> {
+pub(crate) fn force_to_parent<S: Real>(x: &Pose<S>, f: &Vector6<S>) -> Vector6<S> {
     let rf = x.r * f.fixed_rows::<3>(0);
     let rn = x.r * f.fixed_rows::<3>(3);
     stack(&rf, &(rn + x.p.cross(&rf)))
@@ -380,7 +380,7 @@ pub struct Body {
 
 impl Body {
     /// `X_i(q) = P_i exp(Ŝ_i q)`: this body's pose in the previous body's frame.
-    fn transform<S: Real>(&self, q: S) -> Pose<S> {
+    pub(crate) fn transform<S: Real>(&self, q: S) -> Pose<S> {
         let k: Vector3<S> = self.axis.map(c);
         let pr: Matrix3<S> = self.placement.r.map(c);
         let pp: Vector3<S> = self.placement.p.map(c);
@@ -396,7 +396,7 @@ impl Body {
     }
 
     /// Motion subspace `S_i` (6-vector, body frame).
-    fn subspace<S: Real>(&self) -> Vector6<S> {
+    pub(crate) fn subspace<S: Real>(&self) -> Vector6<S> {
         let k: Vector3<S> = self.axis.map(c);
         let z = Vector3::zeros();
         match self.joint {
@@ -481,6 +481,11 @@ impl SerialChain {
     /// Hand frame in the last body's frame.
     pub fn hand(&self) -> &Pose<f64> {
         &self.hand
+    }
+
+    /// Spatial inertias of the bodies (body frames), base to tip.
+    pub(crate) fn spatial_inertias(&self) -> &[SpatialInertia<f64>] {
+        &self.spatial
     }
 
     /// Gravitational acceleration in the world frame (m/s²).

@@ -30,6 +30,7 @@ pub mod plot;
 pub mod reproduce;
 pub mod reproduce_experiment;
 pub mod rhc;
+pub mod rhc_chain;
 pub mod rhc_planar2;
 pub mod scalar;
 pub mod scenario;

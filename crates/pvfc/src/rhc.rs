@@ -10,6 +10,7 @@ use crate::arm::{jacobian_pinv_apply, solve_spd, Manipulator};
 use crate::error::Error;
 use crate::error_system::{adjoint_inv_transpose_apply, CostWeights};
 use crate::passivity::PassivityGains;
+use crate::rhc_chain::ChainProblem;
 use crate::rhc_planar2::Planar2Problem;
 use crate::scalar::{c, Real};
 use crate::scenario::Arm;
@@ -29,7 +30,9 @@ pub struct VisualServoOcp {
     v_wo: Vector6<f64>,
     /// Fixed-size model of the planar arm (same equations, no allocation).
     planar2: Option<Planar2Problem>,
-    /// Use the hand-written reverse-mode gradient of `planar2` (checked against AD).
+    /// Fixed-size model of a 6-joint serial chain (same equations, no allocation).
+    chain6: Option<ChainProblem<6>>,
+    /// Use the hand-written reverse-mode gradient of `planar2` / `chain6` (checked against AD).
     hand_gradient: bool,
 }
 
@@ -62,14 +65,19 @@ impl VisualServoOcp {
             Arm::Planar2(a) => Some(Planar2Problem::new(a, &g_d, &weights)),
             Arm::Chain(_) => None,
         };
+        let chain6 = match &arm {
+            Arm::Chain(ch) => ChainProblem::<6>::new(ch, &g_d, &weights),
+            Arm::Planar2(_) => None,
+        };
         Ok(Self {
             arm,
             n,
             g_d,
             weights,
             v_wo: Vector6::zeros(),
-            hand_gradient: planar2.is_some(),
+            hand_gradient: planar2.is_some() || chain6.is_some(),
             planar2,
+            chain6,
         })
     }
 
@@ -80,6 +88,9 @@ impl VisualServoOcp {
     pub fn set_target_velocity(&mut self, v_wo: Vector6<f64>) {
         self.v_wo = v_wo;
         if let Some(p) = &mut self.planar2 {
+            p.set_target_velocity(v_wo);
+        }
+        if let Some(p) = &mut self.chain6 {
             p.set_target_velocity(v_wo);
         }
     }
@@ -95,10 +106,11 @@ impl VisualServoOcp {
         self
     }
 
-    /// Uses the general model (dynamic sizes, any arm) even for the planar arm: the
-    /// reference the specialised model is tested against.
+    /// Uses the general model (dynamic sizes, any arm) even for the planar arm and 6-joint
+    /// chains: the reference the specialised models are tested against.
     pub fn without_specialisation(mut self) -> Self {
         self.planar2 = None;
+        self.chain6 = None;
         self.hand_gradient = false;
         self
     }
@@ -217,6 +229,12 @@ impl OcpProblem for VisualServoOcp {
             }
             return;
         }
+        if let Some(p) = &self.chain6 {
+            if !p.dynamics(x, u, dx) {
+                Self::write_nan(dx);
+            }
+            return;
+        }
         let v = self.view(x);
         let Some(r) = self.rates(&v, u) else {
             return Self::write_nan(dx);
@@ -238,6 +256,12 @@ impl OcpProblem for VisualServoOcp {
     /// SPEC §8.3: Euler on q, ξ and p; rotations on the group, `R ← R exp(ω̂ Δτ)`.
     fn step<S: Real>(&self, _t: S, x: &[S], u: &[S], dt: S, x_next: &mut [S]) {
         if let Some(p) = &self.planar2 {
+            if !p.step(x, u, dt, x_next) {
+                Self::write_nan(x_next);
+            }
+            return;
+        }
+        if let Some(p) = &self.chain6 {
             if !p.step(x, u, dt, x_next) {
                 Self::write_nan(x_next);
             }
@@ -285,6 +309,9 @@ impl OcpProblem for VisualServoOcp {
         if let Some(p) = &self.planar2 {
             return p.stage_cost(x, u);
         }
+        if let Some(p) = &self.chain6 {
+            return p.stage_cost(x, u);
+        }
         let w = &self.weights;
         let v = self.view(x);
         let mut l = v.xi.dot(&v.xi) * c::<S>(w.q_xi)
@@ -301,6 +328,9 @@ impl OcpProblem for VisualServoOcp {
     /// Eq. (24): `F = ρ V`, `V = ½ ξᵀ M(q) ξ + E(g_ec) + E(g_ee)` (19).
     fn terminal_cost<S: Real>(&self, _t: S, x: &[S]) -> S {
         if let Some(p) = &self.planar2 {
+            return p.terminal_cost(x);
+        }
+        if let Some(p) = &self.chain6 {
             return p.terminal_cost(x);
         }
         let v = self.view(x);
@@ -324,17 +354,29 @@ impl OcpProblem for VisualServoOcp {
         grad_x: &mut [f64],
         grad_u: &mut [f64],
     ) -> bool {
-        match (&self.planar2, self.hand_gradient) {
-            (Some(p), true) => p.stage_gradient(x, u, dt, lambda_next, grad_x, grad_u),
-            _ => false,
+        if !self.hand_gradient {
+            return false;
         }
+        if let Some(p) = &self.planar2 {
+            return p.stage_gradient(x, u, dt, lambda_next, grad_x, grad_u);
+        }
+        if let Some(p) = &self.chain6 {
+            return p.stage_gradient(x, u, dt, lambda_next, grad_x, grad_u);
+        }
+        false
     }
 
     fn terminal_gradient(&self, _t: f64, x: &[f64], grad: &mut [f64]) -> bool {
-        match (&self.planar2, self.hand_gradient) {
-            (Some(p), true) => p.terminal_gradient(x, grad),
-            _ => false,
+        if !self.hand_gradient {
+            return false;
         }
+        if let Some(p) = &self.planar2 {
+            return p.terminal_gradient(x, grad);
+        }
+        if let Some(p) = &self.chain6 {
+            return p.terminal_gradient(x, grad);
+        }
+        false
     }
 }
 

@@ -80,19 +80,19 @@ fn inv2<S: Real>(m: &Matrix2<S>) -> Option<Matrix2<S>> {
 }
 
 /// `e_R` of the rotation of a (not necessarily unit) quaternion: `2 w v / |Q|²`.
-fn quat_rotation_error<S: Real>(q: &[S; 4]) -> Vector3<S> {
+pub(crate) fn quat_rotation_error<S: Real>(q: &[S; 4]) -> Vector3<S> {
     let n = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
     let s = q[0] * c::<S>(2.0) / n;
     Vector3::new(q[1] * s, q[2] * s, q[3] * s)
 }
 
 /// `φ` of the rotation of a quaternion: `2 |v|² / |Q|²`.
-fn quat_phi<S: Real>(q: &[S; 4]) -> S {
+pub(crate) fn quat_phi<S: Real>(q: &[S; 4]) -> S {
     let v2 = q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
     v2 * c::<S>(2.0) / (q[0] * q[0] + v2)
 }
 
-fn read_quat<S: Real>(x: &[S], o: usize) -> [S; 4] {
+pub(crate) fn read_quat<S: Real>(x: &[S], o: usize) -> [S; 4] {
     [x[o], x[o + 1], x[o + 2], x[o + 3]]
 }
 
@@ -486,7 +486,7 @@ impl Planar2Problem {
 
 /// `exp(φ)` and the coefficients `(sh, g)` of its derivative, `sh = sin(θ/2)/θ`,
 /// `g = sh'(θ)/θ`, from one sine/cosine pair (Taylor branch near θ = 0, as [`quat::exp`]).
-fn quat_exp_with_coefficients(phi: &Vector3<f64>) -> ([f64; 4], (f64, f64)) {
+pub(crate) fn quat_exp_with_coefficients(phi: &Vector3<f64>) -> ([f64; 4], (f64, f64)) {
     let t2 = phi.dot(phi);
     let (cw, sh, g) = if t2 < 1e-6 {
         (
@@ -504,13 +504,17 @@ fn quat_exp_with_coefficients(phi: &Vector3<f64>) -> ([f64; 4], (f64, f64)) {
 
 /// `∇_φ [μᵀ exp(φ)]` for `exp(φ) = [cos(θ/2), sh φ]`:
 /// `−½ μ_w sh φ + sh μ_v + (μ_v·φ) g φ`.
-fn quat_exp_vjp(phi: &Vector3<f64>, (sh, g): &(f64, f64), mu: &[f64; 4]) -> Vector3<f64> {
+pub(crate) fn quat_exp_vjp(
+    phi: &Vector3<f64>,
+    (sh, g): &(f64, f64),
+    mu: &[f64; 4],
+) -> Vector3<f64> {
     let mv = Vector3::new(mu[1], mu[2], mu[3]);
     -phi * (0.5 * mu[0] * sh) + mv * *sh + phi * (mv.dot(phi) * *g)
 }
 
 /// Adds `∇_Q [ȳᵀ e_R(Q)]`, `e_R = 2 w v / N`, `N = |Q|²`.
-fn quat_rotation_error_vjp(q: &[f64; 4], bar: &Vector3<f64>, out: &mut [f64; 4]) {
+pub(crate) fn quat_rotation_error_vjp(q: &[f64; 4], bar: &Vector3<f64>, out: &mut [f64; 4]) {
     let n = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
     let bv = bar[0] * q[1] + bar[1] * q[2] + bar[2] * q[3];
     let common = 4.0 * q[0] * bv / (n * n);
@@ -521,7 +525,7 @@ fn quat_rotation_error_vjp(q: &[f64; 4], bar: &Vector3<f64>, out: &mut [f64; 4])
 }
 
 /// Adds `weight · ∇_Q φ(Q)`, `φ = 2|v|²/N`.
-fn quat_phi_vjp(q: &[f64; 4], weight: f64, out: &mut [f64; 4]) {
+pub(crate) fn quat_phi_vjp(q: &[f64; 4], weight: f64, out: &mut [f64; 4]) {
     let v2 = q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
     let n = q[0] * q[0] + v2;
     let n2 = n * n;
