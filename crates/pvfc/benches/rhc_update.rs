@@ -1,5 +1,6 @@
 //! Per-update time of the receding-horizon controller's C/GMRES step on the paper's OCP
-//! (2-link arm: 18 states, 14 inputs), at the paper's settings and at a long horizon.
+//! (2-link arm: 18 states, 14 inputs), at the paper's settings and at a long horizon, and on
+//! `puma-3d`'s OCP (6-joint PUMA 560: 26 states, 18 inputs; T = 0.05 s, N = 20, k_max = 5).
 
 use cgmres::{Cgmres, Horizon, OcpProblem, Settings, Shooting};
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -120,5 +121,101 @@ fn bench_closed_loop(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench, bench_closed_loop);
+/// `puma-3d`'s OCP and solver ([rhc]: T = 0.05 s, N = 20, k_max = 5, ζ = 100) at the scenario's
+/// initial state (ξ = 0), solved to convergence.
+fn setup_puma(automatic: bool) -> (Cgmres<VisualServoOcp>, Vec<f64>) {
+    let s = Scenario::load("puma-3d").expect("embedded scenario");
+    let w = s.world().expect("valid");
+    let mut ocp = VisualServoOcp::new(w.arm.clone(), w.g_d, s.weights.clone()).expect("valid");
+    if automatic {
+        ocp = ocp.with_automatic_derivatives();
+    }
+    let g_ec = w.g_d.inverse() * w.arm.forward_kinematics(&w.q0).inverse() * w.g_wo0;
+    let g_ee = Pose::from_rotvec(
+        nalgebra::Vector3::new(0.0, 0.005, 0.0),
+        nalgebra::Vector3::new(0.0, 0.0, 0.02),
+    );
+    let x = ocp.pack_state(&w.q0, &DVector::zeros(6), &g_ec, &g_ee);
+    let settings = Settings {
+        horizon: Horizon::Fixed(s.rhc.horizon),
+        n_steps: s.rhc.steps,
+        sampling_period: s.timing.control_period,
+        zeta: s.rhc.zeta,
+        fd_step: 1e-6,
+        k_max: s.rhc.kmax,
+        time_budget: None,
+        divergence_threshold: f64::INFINITY,
+        shooting: Shooting::Single,
+    };
+    let mut solver = Cgmres::new(ocp, settings).expect("valid settings");
+    solver
+        .solve_to_convergence(0.0, &x, 1e-8, 50)
+        .expect("converges");
+    (solver, x)
+}
+
+fn bench_puma(c: &mut Criterion) {
+    let mut g = c.benchmark_group("rhc_update_puma");
+    for (name, automatic) in [
+        ("puma3d_T0.05_N20_k5_hand", false),
+        ("puma3d_T0.05_N20_k5_ad", true),
+    ] {
+        let (mut solver, x) = setup_puma(automatic);
+        if automatic {
+            g.measurement_time(Duration::from_secs(3)).sample_size(10);
+        } else {
+            g.measurement_time(Duration::from_secs(4)).sample_size(30);
+        }
+        let mut t = 0.0;
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                t += 1e-3;
+                black_box(solver.update(t, black_box(&x)).expect("update"))
+            })
+        });
+    }
+    g.finish();
+
+    // Replay of the closed loop's first 0.1 s (the transient, before the run diverges near
+    // t = 0.13 s at these settings), hand-written gradient, timing only the updates.
+    let mut s = Scenario::load("puma-3d").expect("embedded scenario");
+    s.duration = 0.1;
+    let mut rec = Recorder {
+        inner: pvfc::rhc::RhcController::from_scenario(&s, false).expect("valid"),
+        states: Vec::new(),
+    };
+    pvfc::sim::simulate(&s, &mut rec, |_| {}).expect("runs");
+    let states = rec.states;
+    let mut g = c.benchmark_group("rhc_closed_loop_puma");
+    g.measurement_time(Duration::from_secs(5)).sample_size(20);
+    g.bench_function("puma3d_hand_0.1s_replay_per_update", |b| {
+        b.iter_custom(|iters| {
+            let mut total = Duration::ZERO;
+            let mut done = 0u64;
+            while done < iters {
+                let (mut solver, _) = setup_puma(false);
+                solver
+                    .solve_to_convergence(0.0, &states[0], 1e-8, 50)
+                    .expect("converges");
+                for (k, x) in states.iter().enumerate().skip(1) {
+                    if done == iters {
+                        break;
+                    }
+                    let start = std::time::Instant::now();
+                    black_box(
+                        solver
+                            .update(k as f64 * 1e-3, black_box(x))
+                            .expect("update"),
+                    );
+                    total += start.elapsed();
+                    done += 1;
+                }
+            }
+            total
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench, bench_closed_loop, bench_puma);
 criterion_main!(benches);

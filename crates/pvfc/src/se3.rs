@@ -240,6 +240,7 @@ pub fn adjoint_inv<S: Real>(g: &Pose<S>) -> Matrix6<S> {
 }
 
 /// `Ad(g⁻¹) V` applied to a twist without forming the 6×6 matrix.
+#[inline]
 pub fn adjoint_inv_apply<S: Real>(g: &Pose<S>, twist: &Vector6<S>) -> Vector6<S> {
     let v = twist.fixed_rows::<3>(0).into_owned();
     let w = twist.fixed_rows::<3>(3).into_owned();
@@ -250,6 +251,7 @@ pub fn adjoint_inv_apply<S: Real>(g: &Pose<S>, twist: &Vector6<S>) -> Vector6<S>
 }
 
 /// `Ad(g) V` applied to a twist without forming the 6×6 matrix.
+#[inline]
 pub fn adjoint_apply<S: Real>(g: &Pose<S>, twist: &Vector6<S>) -> Vector6<S> {
     let v = twist.fixed_rows::<3>(0).into_owned();
     let w = twist.fixed_rows::<3>(3).into_owned();
