@@ -80,6 +80,8 @@ struct Forward<S: Real, const N: usize> {
     u_e_v: Vector3<S>,
     u_e_w: Vector3<S>,
     jb: SMatrix<S, 6, N>,
+    /// Tape of the `C(q, q̇)ξ` pass (`a_r = 0`).
+    tape: Tape<S, N>,
     m_chol: Cholesky<S, Const<N>>,
     g_chol: Cholesky<S, Const<N>>,
     a: Vector6<S>,
@@ -212,6 +214,28 @@ impl<const N: usize> ChainProblem<N> {
         (tau, t)
     }
 
+    /// Turns the tape of an `a_r = 0` pass into that of `a_r = ar`, by linearity in `a_r`:
+    /// `Δa_i = X_i⁻¹ Δa_{i−1} + S_i a_r,i`, `ΔF_i = I_i Δa_i + X_{i+1}⁻ᵀ ΔF_{i+1}`.
+    fn add_acceleration(&self, x: &[Pose<f64>; N], t: &mut Tape<f64, N>, ar: &SVector<f64, N>) {
+        let mut da = [Vector6::zeros(); N];
+        for i in 0..N {
+            if i > 0 {
+                let moved = adjoint_inv_apply(&x[i], &da[i - 1]);
+                t.ap[i] += moved;
+                da[i] = moved;
+            }
+            da[i] += self.subspace[i] * ar[i];
+        }
+        let mut df = Vector6::zeros();
+        for i in (0..N).rev() {
+            if i + 1 < N {
+                df = force_to_parent(&x[i + 1], &df);
+            }
+            df += self.inertia[i].apply(&da[i]);
+            t.f[i] += df;
+        }
+    }
+
     /// Reverse sweep of [`Self::rnea`]: `(∂σ/∂q, ∂σ/∂v, ∂σ/∂v_r)` of `σ = bᵀ τ(q, v, v_r, a_r)`.
     ///
     /// `b_F_i = X_i⁻¹ b_F_{i−1} + S_i b_i` (`= J_i b`); each use of `X_i⁻¹` contributes
@@ -301,7 +325,7 @@ impl<const N: usize> ChainProblem<N> {
         let er = quat_rotation_error(&q_ec);
         let e_c = Vector6::new(p_ec[0], p_ec[1], p_ec[2], er[0], er[1], er[2]);
         let beta_ec = adjoint_inv_transpose_apply(&g_d, &e_c);
-        let (c_xi, _) = self.rnea(&xs, &dq, &xi, &SVector::zeros());
+        let (c_xi, tape) = self.rnea(&xs, &dq, &xi, &SVector::zeros());
         let dxi = m_chol.solve(&(-c_xi + jb.transpose() * beta_ec + u_xi));
         // w = Ad(g_d⁻¹) J_b q̇.
         let w = adjoint_inv_apply(&g_d, &(jb * dq));
@@ -315,6 +339,7 @@ impl<const N: usize> ChainProblem<N> {
             u_e_v,
             u_e_w,
             jb,
+            tape,
             m_chol,
             g_chol,
             a,
@@ -512,7 +537,8 @@ impl<const N: usize> ChainProblem<N> {
         // ξ̇ = M⁻¹ r, r = −C(q, q̇)ξ + J_bᵀ β + u_ξ; M and C enter through σ = b_rᵀ τ.
         let b_r = f.m_chol.solve(&(l_xi * dt));
         let b_uxi = b_r;
-        let (_, tape) = self.rnea(&f.x, &f.dq, &f.xi, &f.dxi);
+        let mut tape = f.tape;
+        self.add_acceleration(&f.x, &mut tape, &f.dxi);
         let (sq, sv, svr) = self.rnea_vjp(&f.x, &tape, &f.dq, &b_r);
         let mut b_q = -sq;
         b_dq -= sv;
@@ -717,7 +743,17 @@ mod tests {
                     r(&mut rng),
                 );
                 let xs = p.joint_transforms(q.as_slice());
-                let (_, tape) = p.rnea(&xs, &v, &vr, &ar);
+                // The tape built by linearity from an a_r = 0 pass equals the direct one.
+                let (_, mut tape) = p.rnea(&xs, &v, &vr, &SVector::zeros());
+                p.add_acceleration(&xs, &mut tape, &ar);
+                let (_, direct) = p.rnea(&xs, &v, &vr, &ar);
+                for i in 0..6 {
+                    let e = (tape.f[i] - direct.f[i]).norm() + (tape.ap[i] - direct.ap[i]).norm();
+                    assert!(
+                        e < 1e-10,
+                        "{name}: tape by linearity differs by {e} at body {i}"
+                    );
+                }
                 let (gq, gv, gvr) = p.rnea_vjp(&xs, &tape, &v, &b);
                 let lift = |s: &SVector<f64, 6>, k: usize| {
                     SVector::<D, 6>::from_fn(|i, _| D::from_re(s[i]).derivative(k + i))
