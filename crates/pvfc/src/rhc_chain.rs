@@ -5,7 +5,7 @@
 //!
 //! Why: the generic path (dynamic vectors, forward-mode AD over all 2n + 14 + n + 12 = 44 state
 //! and input directions) costs ≈ 132 ms per update on `puma-3d` (N = 20, k_max = 5); the
-//! real-time budget is 1 ms.
+//! real-time budget is 1 ms. With this module it is ≈ 0.85 ms (criterion, `BENCHMARKS.md`).
 //!
 //! **Storage.** Every buffer is a fixed-size nalgebra type or array (`SVector<S, N>`,
 //! `SMatrix<S, 6, N>`, `[Pose<S>; N]`) on the stack, sized by the const generic `N`. The
@@ -453,7 +453,6 @@ impl<const N: usize> ChainProblem<N> {
 
     /// Hand-written `∂s/∂x` and `(∂s/∂u)/Δτ` of `s = λ⁺ᵀΦ(x, u) + l(x, u)Δτ` (reverse mode,
     /// in the order opposite to [`Self::forward`]). `false` at Δτ = 0 or a singular point.
-    #[allow(clippy::too_many_arguments)]
     pub fn stage_gradient(
         &self,
         x: &[f64],
