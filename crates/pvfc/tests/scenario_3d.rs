@@ -175,3 +175,41 @@ fn passivity_law_converges_once_the_target_rests() {
         );
     }
 }
+
+#[test]
+fn receding_horizon_control_converges_and_costs_less_than_the_passivity_law() {
+    for name in ["puma-3d", "ur5-3d"] {
+        let (s, _) = load(name);
+        let mut rhc = pvfc::rhc::RhcController::from_scenario(&s, false).expect("valid");
+        let run = simulate(&s, &mut rhc, |_| {}).expect("runs");
+        let stats = rhc.stats();
+        assert_eq!(stats.fallbacks, 0, "{name}: {:?}", rhc.log);
+        let (ep, er) = split_error(&run);
+        assert!(
+            ep < 1e-3 && er < 1e-3,
+            "{name}: final ‖p_er‖ = {ep}, ‖e_R,r‖ = {er}"
+        );
+        let mut passivity = PassivityController::new(s.passivity.clone());
+        let base = simulate(&s, &mut passivity, |_| {}).expect("runs");
+        let (j_rhc, j_pas) = (
+            pvfc::sim::integral_cost(&run.records, s.duration),
+            pvfc::sim::integral_cost(&base.records, s.duration),
+        );
+        assert!(
+            j_rhc < 0.5 * j_pas,
+            "{name}: J_I rhc {j_rhc} vs passivity {j_pas}"
+        );
+        // It also tracks more closely while the target moves (1–2.5 s).
+        let moving = |r: &RunResult| {
+            r.records
+                .iter()
+                .filter(|x| (1.0..2.5).contains(&x.t))
+                .map(|x| x.e_r.fixed_rows::<3>(0).norm())
+                .fold(0.0, f64::max)
+        };
+        assert!(
+            moving(&run) < moving(&base),
+            "{name}: tracking error during the motion"
+        );
+    }
+}
