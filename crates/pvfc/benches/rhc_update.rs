@@ -121,8 +121,8 @@ fn bench_closed_loop(c: &mut Criterion) {
     g.finish();
 }
 
-/// `puma-3d`'s OCP and solver ([rhc]: T = 0.05 s, N = 20, k_max = 5, ζ = 100) at the scenario's
-/// initial state (ξ = 0), solved to convergence.
+/// `puma-3d`'s OCP and solver (its [rhc]: T = 0.05 s, N = 20, k_max = 3, ζ = 100) at the
+/// scenario's initial state (ξ = 0), solved to convergence.
 fn setup_puma(automatic: bool) -> (Cgmres<VisualServoOcp>, Vec<f64>) {
     let s = Scenario::load("puma-3d").expect("embedded scenario");
     let w = s.world().expect("valid");
@@ -157,8 +157,8 @@ fn setup_puma(automatic: bool) -> (Cgmres<VisualServoOcp>, Vec<f64>) {
 fn bench_puma(c: &mut Criterion) {
     let mut g = c.benchmark_group("rhc_update_puma");
     for (name, automatic) in [
-        ("puma3d_T0.05_N20_k5_hand", false),
-        ("puma3d_T0.05_N20_k5_ad", true),
+        ("puma3d_T0.05_N20_hand", false),
+        ("puma3d_T0.05_N20_ad", true),
     ] {
         let (mut solver, x) = setup_puma(automatic);
         if automatic {
@@ -176,10 +176,9 @@ fn bench_puma(c: &mut Criterion) {
     }
     g.finish();
 
-    // Replay of the closed loop's first 0.1 s (the transient, before the run diverges near
-    // t = 0.13 s at these settings), hand-written gradient, timing only the updates.
-    let mut s = Scenario::load("puma-3d").expect("embedded scenario");
-    s.duration = 0.1;
+    // Replay of the whole 4 s closed loop (transient, motion, rest), hand-written gradient,
+    // timing only the updates.
+    let s = Scenario::load("puma-3d").expect("embedded scenario");
     let mut rec = Recorder {
         inner: pvfc::rhc::RhcController::from_scenario(&s, false).expect("valid"),
         states: Vec::new(),
@@ -188,7 +187,7 @@ fn bench_puma(c: &mut Criterion) {
     let states = rec.states;
     let mut g = c.benchmark_group("rhc_closed_loop_puma");
     g.measurement_time(Duration::from_secs(5)).sample_size(20);
-    g.bench_function("puma3d_hand_0.1s_replay_per_update", |b| {
+    g.bench_function("puma3d_hand_4s_replay_per_update", |b| {
         b.iter_custom(|iters| {
             let mut total = Duration::ZERO;
             let mut done = 0u64;
