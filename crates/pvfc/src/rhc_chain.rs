@@ -33,13 +33,12 @@ use crate::chain::{cross_force, cross_motion, force_to_parent, Body, SerialChain
 use crate::error_system::CostWeights;
 use crate::error_system::{adjoint_inv_transpose_apply, adjoint_transpose_apply};
 use crate::rhc_planar2::{
-    quat_exp_vjp, quat_exp_with_coefficients, quat_phi, quat_phi_vjp, quat_rotation_error,
-    quat_rotation_error_vjp, read_quat,
+    pose_step_adjoint, quat_phi, quat_phi_vjp, quat_rotation_error, quat_rotation_error_vjp,
+    read_quat,
 };
 use crate::scalar::{c, Real};
 use crate::se3::{adjoint_apply, adjoint_inv_apply, quat, Pose};
 use nalgebra::{Cholesky, Const, SMatrix, SVector, Vector3, Vector6};
-use num_dual::DualSVec64;
 
 /// Constants of the specialised problem for a chain of `N` joints.
 #[derive(Clone, Debug)]
@@ -480,52 +479,26 @@ impl<const N: usize> ChainProblem<N> {
 
         let mut b_xi = l_xi;
         let mut b_pc = l_pc;
-        let mut b_qc = [0.0; 4];
         let mut b_pe = l_pe;
-        let mut b_qe = [0.0; 4];
 
-        // Rotations: Q⁺ = E ⊗ Q ⊗ F with E = exp(−Δτ ω_s), F = exp(Δτ ω_wo);
-        // p⁺ = p − Δτ (lin + ang × p) + Δτ R(Q) v_wo (as rhc_planar2).
-        let v_wo = Vector3::new(self.v_wo[0], self.v_wo[1], self.v_wo[2]);
-        let fq = quat::exp(&(Vector3::new(self.v_wo[3], self.v_wo[4], self.v_wo[5]) * dt));
-        let moving = self.v_wo.iter().any(|v| *v != 0.0);
-        let rot_adjoint = |q: &[f64; 4],
-                           ang: &Vector3<f64>,
-                           l: &[f64; 4],
-                           l_p: &Vector3<f64>,
-                           b_q: &mut [f64; 4]|
-         -> Vector3<f64> {
-            let phi = -ang * dt;
-            let (e, coeff) = quat_exp_with_coefficients(&phi);
-            let lf = quat::mul(l, &[fq[0], -fq[1], -fq[2], -fq[3]]); // R(F)ᵀ λ
-            let back = quat::mul(&[e[0], -e[1], -e[2], -e[3]], &lf);
-            for j in 0..4 {
-                b_q[j] += back[j];
-            }
-            if moving {
-                // ∇_Q [λ_pᵀ R(Q) v_wo] Δτ, by a 4-direction dual number.
-                let qd: [DualSVec64<4>; 4] =
-                    std::array::from_fn(|j| DualSVec64::<4>::from_re(q[j]).derivative(j));
-                let rv = quat::to_rotation(&qd) * v_wo.map(DualSVec64::<4>::from);
-                let s = rv.dot(&l_p.map(DualSVec64::<4>::from));
-                let grad = s.eps.unwrap_generic(nalgebra::Const::<4>, nalgebra::U1);
-                for j in 0..4 {
-                    b_q[j] += grad[j] * dt;
-                }
-            }
-            let mu = quat::mul(&lf, &[q[0], -q[1], -q[2], -q[3]]);
-            -quat_exp_vjp(&phi, &coeff, &mu) * dt
-        };
-        let b_ang_c =
-            rot_adjoint(&f.q_ec, &w_w, &l_qc, &l_pc, &mut b_qc) - f.p_ec.cross(&l_pc) * dt;
-        let b_lin_c = -l_pc * dt;
-        b_pc += w_w.cross(&l_pc) * dt;
-        let b_ue_w =
-            rot_adjoint(&f.q_ee, &f.u_e_w, &l_qe, &l_pe, &mut b_qe) - f.p_ee.cross(&l_pe) * dt;
-        let b_ue_v = -l_pe * dt;
-        b_pe += f.u_e_w.cross(&l_pe) * dt;
+        let poses = pose_step_adjoint(
+            &self.v_wo,
+            dt,
+            [(&f.p_ec, &f.q_ec, &w_w), (&f.p_ee, &f.q_ee, &f.u_e_w)],
+            [(&l_pc, &l_qc), (&l_pe, &l_qe)],
+        );
+        b_pc += poses.b_p[0];
+        b_pe += poses.b_p[1];
+        let [mut b_qc, mut b_qe] = poses.b_q;
+        let b_ue_v = poses.b_lin[1];
+        let b_ue_w = poses.b_ang[1];
         let b_w = Vector6::new(
-            b_lin_c[0], b_lin_c[1], b_lin_c[2], b_ang_c[0], b_ang_c[1], b_ang_c[2],
+            poses.b_lin[0][0],
+            poses.b_lin[0][1],
+            poses.b_lin[0][2],
+            poses.b_ang[0][0],
+            poses.b_ang[0][1],
+            poses.b_ang[0][2],
         );
 
         // w = Ad(g_d⁻¹) hand, hand = J_b q̇.
@@ -726,7 +699,7 @@ mod tests {
     #[test]
     fn rnea_reverse_sweep_matches_automatic_differentiation() {
         // σ = bᵀ τ(q, v, v_r, a_r): (∂σ/∂q, ∂σ/∂v, ∂σ/∂v_r) against 18-direction duals.
-        type D = DualSVec64<18>;
+        type D = num_dual::DualSVec64<18>;
         let mut rng = rand::rngs::StdRng::seed_from_u64(12);
         for name in MODELS {
             let p = chain6(name);

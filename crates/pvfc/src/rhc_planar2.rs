@@ -338,51 +338,28 @@ impl Planar2Problem {
         let (mut b_j00, mut b_j10) = (0.0, 0.0);
         let mut b_m = Matrix2::zeros();
 
-        // Rotations: Q⁺ = E ⊗ Q with E = exp(−Δτ ω_s); ∂/∂Q = L(E)ᵀλ, ∂/∂ω_s = −Δτ J_expᵀ R(Q)ᵀλ.
-        // Target part of the step: Q⁺ = E ⊗ Q ⊗ F, F = exp(Δτ ω_wo); p⁺ += Δτ R(Q) v_wo.
-        let v_wo = Vector3::new(self.v_wo[0], self.v_wo[1], self.v_wo[2]);
-        let fq = quat::exp(&(Vector3::new(self.v_wo[3], self.v_wo[4], self.v_wo[5]) * dt));
-        let moving = self.v_wo.iter().any(|v| *v != 0.0);
-        let rot_adjoint = |q: &[f64; 4],
-                           ang: &Vector3<f64>,
-                           l: &[f64; 4],
-                           l_p: &Vector3<f64>,
-                           b_q: &mut [f64; 4]|
-         -> Vector3<f64> {
-            let phi = -ang * dt;
-            let (e, coeff) = quat_exp_with_coefficients(&phi);
-            // L(E)ᵀ = L(E*) and R(Q)ᵀ = R(Q*), exactly, for any quaternions.
-            let lf = quat::mul(l, &[fq[0], -fq[1], -fq[2], -fq[3]]); // R(F)ᵀ λ
-            let back = quat::mul(&[e[0], -e[1], -e[2], -e[3]], &lf);
-            for j in 0..4 {
-                b_q[j] += back[j];
-            }
-            if moving {
-                // ∇_Q [λ_pᵀ R(Q) v_wo] Δτ, by a 4-direction dual number.
-                let qd: [DualSVec64<4>; 4] =
-                    std::array::from_fn(|j| DualSVec64::<4>::from_re(q[j]).derivative(j));
-                let rv = quat::to_rotation(&qd) * v_wo.map(DualSVec64::<4>::from);
-                let s = rv.dot(&l_p.map(DualSVec64::<4>::from));
-                let grad = s.eps.unwrap_generic(nalgebra::Const::<4>, nalgebra::U1);
-                for j in 0..4 {
-                    b_q[j] += grad[j] * dt;
-                }
-            }
-            let mu = quat::mul(&lf, &[q[0], -q[1], -q[2], -q[3]]);
-            -quat_exp_vjp(&phi, &coeff, &mu) * dt
-        };
-        // p⁺ = p − Δτ (lin + ang × p).
-        let b_ang_c =
-            rot_adjoint(&f.q_ec, &w_w, &l_qc, &l_pc, &mut b_qc) - f.p_ec.cross(&l_pc) * dt;
-        let b_lin_c = -l_pc * dt;
-        b_pc += w_w.cross(&l_pc) * dt;
-        let b_ang_e =
-            rot_adjoint(&f.q_ee, &f.u_e_w, &l_qe, &l_pe, &mut b_qe) - f.p_ee.cross(&l_pe) * dt;
-        b_ue_v += -l_pe * dt;
-        b_pe += f.u_e_w.cross(&l_pe) * dt;
-        b_ue_w += b_ang_e;
+        let poses = pose_step_adjoint(
+            &self.v_wo,
+            dt,
+            [(&f.p_ec, &f.q_ec, &w_w), (&f.p_ee, &f.q_ee, &f.u_e_w)],
+            [(&l_pc, &l_qc), (&l_pe, &l_qe)],
+        );
+        b_pc += poses.b_p[0];
+        b_pe += poses.b_p[1];
+        let [bq_c, bq_e] = poses.b_q;
+        for j in 0..4 {
+            b_qc[j] += bq_c[j];
+            b_qe[j] += bq_e[j];
+        }
+        b_ue_v += poses.b_lin[1];
+        b_ue_w += poses.b_ang[1];
         let b_w = Vector6::new(
-            b_lin_c[0], b_lin_c[1], b_lin_c[2], b_ang_c[0], b_ang_c[1], b_ang_c[2],
+            poses.b_lin[0][0],
+            poses.b_lin[0][1],
+            poses.b_lin[0][2],
+            poses.b_ang[0][0],
+            poses.b_ang[0][1],
+            poses.b_ang[0][2],
         );
 
         // w = Ad(g_d⁻¹) hand, hand = J_b q̇.
@@ -482,6 +459,63 @@ impl Planar2Problem {
         g[14..18].copy_from_slice(&bq);
         true
     }
+}
+
+/// Adjoints of the two pose steps of Φ (SPEC §8.3, spatial form, see the module docs), shared by
+/// the hand-written gradients of every arm: for each pose `(p, Q)` moved by the spatial velocity
+/// `(lin, ang)` and the target's body velocity `V_wo`,
+/// `p⁺ = p − Δτ (lin + ang × p) + Δτ R(Q) v_wo`, `Q⁺ = E ⊗ Q ⊗ F`, `E = exp(−Δτ ang)`,
+/// `F = exp(Δτ ω_wo)`, the gradient of `λ_pᵀ p⁺ + λ_Qᵀ Q⁺` with respect to `p`, `Q`, `lin` and
+/// `ang`. Poses: `[g_ec, g_ee]`, each `(p, Q, ang)`; costates `[(λ_p, λ_Q)]` in the same order.
+pub(crate) fn pose_step_adjoint(
+    v_wo: &Vector6<f64>,
+    dt: f64,
+    poses: [(&Vector3<f64>, &[f64; 4], &Vector3<f64>); 2],
+    costates: [(&Vector3<f64>, &[f64; 4]); 2],
+) -> PoseStepAdjoint {
+    let v = Vector3::new(v_wo[0], v_wo[1], v_wo[2]);
+    let fq = quat::exp(&(Vector3::new(v_wo[3], v_wo[4], v_wo[5]) * dt));
+    let moving = v_wo.iter().any(|x| *x != 0.0);
+    let mut out = PoseStepAdjoint {
+        b_p: [Vector3::zeros(); 2],
+        b_q: [[0.0; 4]; 2],
+        b_lin: [Vector3::zeros(); 2],
+        b_ang: [Vector3::zeros(); 2],
+    };
+    for (k, ((p, q, ang), (l_p, l_q))) in poses.into_iter().zip(costates).enumerate() {
+        // ∂/∂Q = L(E)ᵀ R(F)ᵀ λ, ∂/∂ang = −Δτ J_expᵀ (…); L(E)ᵀ = L(E*), R(F)ᵀ = R(F*) exactly.
+        let phi = -ang * dt;
+        let (e, coeff) = quat_exp_with_coefficients(&phi);
+        let lf = quat::mul(l_q, &[fq[0], -fq[1], -fq[2], -fq[3]]);
+        let back = quat::mul(&[e[0], -e[1], -e[2], -e[3]], &lf);
+        out.b_q[k] = back;
+        if moving {
+            // ∇_Q [λ_pᵀ R(Q) v_wo] Δτ, by a 4-direction dual number.
+            let qd: [DualSVec64<4>; 4] =
+                std::array::from_fn(|j| DualSVec64::<4>::from_re(q[j]).derivative(j));
+            let rv = quat::to_rotation(&qd) * v.map(DualSVec64::<4>::from);
+            let s = rv.dot(&l_p.map(DualSVec64::<4>::from));
+            let grad = s.eps.unwrap_generic(nalgebra::Const::<4>, nalgebra::U1);
+            for j in 0..4 {
+                out.b_q[k][j] += grad[j] * dt;
+            }
+        }
+        let mu = quat::mul(&lf, &[q[0], -q[1], -q[2], -q[3]]);
+        // p⁺ = p − Δτ (lin + ang × p).
+        out.b_ang[k] = -quat_exp_vjp(&phi, &coeff, &mu) * dt - p.cross(l_p) * dt;
+        out.b_lin[k] = -l_p * dt;
+        out.b_p[k] = ang.cross(l_p) * dt;
+    }
+    out
+}
+
+/// What [`pose_step_adjoint`] returns, per pose `[g_ec, g_ee]` (the costate's direct part
+/// `λ_p` of `∂/∂p` is not included).
+pub(crate) struct PoseStepAdjoint {
+    pub b_p: [Vector3<f64>; 2],
+    pub b_q: [[f64; 4]; 2],
+    pub b_lin: [Vector3<f64>; 2],
+    pub b_ang: [Vector3<f64>; 2],
 }
 
 /// `exp(φ)` and the coefficients `(sh, g)` of its derivative, `sh = sin(θ/2)/θ`,
