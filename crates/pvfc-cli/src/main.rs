@@ -294,7 +294,7 @@ fn run_with_progress(
     scenario: &Scenario,
     controller: &mut dyn Controller,
     options: &SimOptions,
-) -> Result<RunResult> {
+) -> std::result::Result<RunResult, pvfc::Error> {
     let started = std::time::Instant::now();
     let pb = progress_bar(&format!("{} / {}", scenario.name, controller.name()));
     pb.set_draw_target(indicatif::ProgressDrawTarget::hidden());
@@ -307,7 +307,7 @@ fn run_with_progress(
         pb.set_position((f * 1000.0) as u64);
     });
     pb.finish_and_clear();
-    Ok(result?)
+    result
 }
 
 fn simulate_command(args: &SimulateArgs) -> Result<()> {
@@ -360,13 +360,46 @@ fn simulate_command(args: &SimulateArgs) -> Result<()> {
             !args.rhc.no_deadline_fallback,
         )?),
     };
-    let result = run_with_progress(&scenario, controller.as_mut(), &options)?;
+    let result = match run_with_progress(&scenario, controller.as_mut(), &options) {
+        Ok(r) => r,
+        // A diverged run still writes what it has, so that it can be looked at.
+        Err(pvfc::Error::Diverged {
+            t,
+            what,
+            partial: Some(partial),
+        }) => {
+            let written = write_outputs(
+                &args.out,
+                &scenario,
+                controller.as_ref(),
+                &partial,
+                !args.no_plots,
+                Some((t, &what)),
+            );
+            let err = pvfc::Error::Diverged {
+                t,
+                what,
+                partial: None,
+            };
+            return match written {
+                Ok(()) => Err(anyhow::Error::new(err).context(format!(
+                    "the run up to the divergence ({} records) is in {}",
+                    partial.records.len(),
+                    args.out.display()
+                ))),
+                Err(w) => Err(anyhow::Error::new(err)
+                    .context(format!("(and writing the partial run failed: {w})"))),
+            };
+        }
+        Err(e) => return Err(e.into()),
+    };
     write_outputs(
         &args.out,
         &scenario,
         controller.as_ref(),
         &result,
         !args.no_plots,
+        None,
     )?;
     let summary =
         pvfc::output::summary(&scenario, controller.name(), &result, controller.summary());
@@ -411,10 +444,19 @@ fn write_outputs(
     controller: &dyn Controller,
     result: &RunResult,
     plots: bool,
+    diverged: Option<(f64, &str)>,
 ) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     pvfc::output::write_trajectory_csv(&out.join("trajectory.csv"), &result.records)?;
-    let summary = pvfc::output::summary(scenario, controller.name(), result, controller.summary());
+    let mut extra = controller.summary();
+    if let Some((t, what)) = diverged {
+        // A partial run: the summary's figures are those of the records up to t.
+        extra.insert(
+            "diverged".into(),
+            serde_json::json!({ "t": t, "what": what }),
+        );
+    }
+    let summary = pvfc::output::summary(scenario, controller.name(), result, extra);
     pvfc::output::write_summary(&out.join("summary.json"), &summary)?;
     if plots {
         pvfc::output::plot_run(

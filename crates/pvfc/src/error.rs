@@ -54,6 +54,9 @@ pub enum Error {
         t: f64,
         /// What became non-finite.
         what: String,
+        /// The run up to the last finite record, when a simulation diverged (so that a caller
+        /// can still write and inspect it).
+        partial: Option<Box<crate::sim::RunResult>>,
     },
     /// The receding-horizon solver failed in a way the fallback cannot absorb.
     #[error("solver: {0}")]

@@ -528,250 +528,266 @@ pub fn simulate_with(
     let mut bad_in_row = 0usize;
     let report_every = (total_steps / 200).max(1);
 
-    for step in 0..=total_steps {
-        let t = step as f64 * h;
-        let g_wo = world.target_pose(t);
-        // Camera frame (not processed once the target is lost).
-        if t + 1e-12 >= next_frame_time {
-            let index = events.camera_frames;
-            events.camera_frames += 1;
-            if events.target_lost_at.is_none() {
-                let g_co = world.g_wc.inverse() * g_wo;
-                let outcome = capture(
-                    scenario,
-                    &world,
-                    pixels.as_mut(),
-                    &observer,
-                    &g_co,
-                    t,
-                    index,
-                    &mut rng,
-                    &noise,
-                    options.save_frames.as_ref(),
-                    &mut events,
-                )?;
-                let usable = matches!(outcome, FrameOutcome::Features(_));
-                match outcome {
-                    FrameOutcome::Features(features) => frames.push_back(Frame {
-                        taken: t,
-                        available: t + timing.camera_latency,
-                        features,
-                    }),
-                    FrameOutcome::Dropped => {
-                        events.frames_dropped += 1;
-                        events.note(format!("t = {t:.4} s: frame lost"));
+    // The loop runs in a closure so that a divergence can hand back the records so far.
+    let outcome = (|| -> Result<(), Error> {
+        for step in 0..=total_steps {
+            let t = step as f64 * h;
+            let g_wo = world.target_pose(t);
+            // Camera frame (not processed once the target is lost).
+            if t + 1e-12 >= next_frame_time {
+                let index = events.camera_frames;
+                events.camera_frames += 1;
+                if events.target_lost_at.is_none() {
+                    let g_co = world.g_wc.inverse() * g_wo;
+                    let outcome = capture(
+                        scenario,
+                        &world,
+                        pixels.as_mut(),
+                        &observer,
+                        &g_co,
+                        t,
+                        index,
+                        &mut rng,
+                        &noise,
+                        options.save_frames.as_ref(),
+                        &mut events,
+                    )?;
+                    let usable = matches!(outcome, FrameOutcome::Features(_));
+                    match outcome {
+                        FrameOutcome::Features(features) => frames.push_back(Frame {
+                            taken: t,
+                            available: t + timing.camera_latency,
+                            features,
+                        }),
+                        FrameOutcome::Dropped => {
+                            events.frames_dropped += 1;
+                            events.note(format!("t = {t:.4} s: frame lost"));
+                        }
+                        FrameOutcome::OutOfView(why) => {
+                            events.frames_out_of_view += 1;
+                            events.note(format!("t = {t:.4} s: {why}"));
+                        }
+                        FrameOutcome::Vision(failure) => {
+                            events.frames_vision_failed += 1;
+                            *events.vision_failures.entry(failure.code()).or_default() += 1;
+                            events.note(format!(
+                                "t = {t:.4} s: vision failure {}: {failure}; frame not used",
+                                failure.code()
+                            ));
+                        }
                     }
-                    FrameOutcome::OutOfView(why) => {
-                        events.frames_out_of_view += 1;
-                        events.note(format!("t = {t:.4} s: {why}"));
-                    }
-                    FrameOutcome::Vision(failure) => {
-                        events.frames_vision_failed += 1;
-                        *events.vision_failures.entry(failure.code()).or_default() += 1;
+                    bad_in_row = if usable { 0 } else { bad_in_row + 1 };
+                    events.max_bad_frames_in_row = events.max_bad_frames_in_row.max(bad_in_row);
+                    if bad_in_row >= scenario.lost_after_frames {
+                        events.target_lost_at = Some(t);
                         events.note(format!(
-                            "t = {t:.4} s: vision failure {}: {failure}; frame not used",
-                            failure.code()
-                        ));
-                    }
-                }
-                bad_in_row = if usable { 0 } else { bad_in_row + 1 };
-                events.max_bad_frames_in_row = events.max_bad_frames_in_row.max(bad_in_row);
-                if bad_in_row >= scenario.lost_after_frames {
-                    events.target_lost_at = Some(t);
-                    events.note(format!(
-                        "t = {t:.4} s: target lost after {bad_in_row} bad frames in a row; \
+                            "t = {t:.4} s: target lost after {bad_in_row} bad frames in a row; \
                          the arm is stopped (zero desired velocity)"
-                    ));
-                    command = Some(stop_command(&scenario.passivity.k_xi));
-                    command_time = t;
-                    e_c_held = Vector6::zeros();
-                    e_e_held = Vector6::zeros();
-                }
-            }
-            while next_frame_time <= t + 1e-12 {
-                next_frame_time += timing.camera_period;
-            }
-        }
-        let stopped = events.target_lost_at.is_some();
-        while frames.front().is_some_and(|f| f.available <= t + 1e-12) {
-            latest = frames.pop_front();
-        }
-        // Controller update: the visual loop on the most recent usable frame.
-        if step % control_every == 0 && !stopped {
-            let usable = latest.as_ref().filter(|f| t - f.taken <= max_age + 1e-12);
-            let est = match usable {
-                // A new frame: the visual correction, eq. (9) and (13).
-                Some(f) if measured.as_ref().is_none_or(|m| m.taken != f.taken) => {
-                    let est =
-                        observer.estimation_error(&world.camera, &world.target, &f.features)?;
-                    if est.clamped {
-                        events.estimate_clamped += 1;
-                        events.note(format!("t = {t:.4} s: ‖e_R,ee‖ > 1 clamped (eq. 13)"));
-                    }
-                    measured = Some(Measured {
-                        taken: f.taken,
-                        g_co_bar: *observer.estimate(),
-                        g_ee: est.g_ee,
-                    });
-                    est
-                }
-                // The same frame again: the error it measured, carried along the observer's own
-                // motion since then (static-target model): g_ee(t) = ḡ(t)⁻¹ ḡ(t_m) g_ee(t_m).
-                Some(_) => {
-                    let m = measured
-                        .as_ref()
-                        .ok_or_else(|| Error::invalid("timing", "internal: no measurement"))?;
-                    let g_ee = observer.estimate().inverse() * m.g_co_bar * m.g_ee;
-                    crate::observer::EstimationUpdate {
-                        e_e: error_vector(&g_ee),
-                        g_ee,
-                        clamped: false,
+                        ));
+                        command = Some(stop_command(&scenario.passivity.k_xi));
+                        command_time = t;
+                        e_c_held = Vector6::zeros();
+                        e_e_held = Vector6::zeros();
                     }
                 }
-                None => {
-                    events.visual_updates_skipped += 1;
-                    events.note(format!(
+                while next_frame_time <= t + 1e-12 {
+                    next_frame_time += timing.camera_period;
+                }
+            }
+            let stopped = events.target_lost_at.is_some();
+            while frames.front().is_some_and(|f| f.available <= t + 1e-12) {
+                latest = frames.pop_front();
+            }
+            // Controller update: the visual loop on the most recent usable frame.
+            if step % control_every == 0 && !stopped {
+                let usable = latest.as_ref().filter(|f| t - f.taken <= max_age + 1e-12);
+                let est = match usable {
+                    // A new frame: the visual correction, eq. (9) and (13).
+                    Some(f) if measured.as_ref().is_none_or(|m| m.taken != f.taken) => {
+                        let est =
+                            observer.estimation_error(&world.camera, &world.target, &f.features)?;
+                        if est.clamped {
+                            events.estimate_clamped += 1;
+                            events.note(format!("t = {t:.4} s: ‖e_R,ee‖ > 1 clamped (eq. 13)"));
+                        }
+                        measured = Some(Measured {
+                            taken: f.taken,
+                            g_co_bar: *observer.estimate(),
+                            g_ee: est.g_ee,
+                        });
+                        est
+                    }
+                    // The same frame again: the error it measured, carried along the observer's own
+                    // motion since then (static-target model): g_ee(t) = ḡ(t)⁻¹ ḡ(t_m) g_ee(t_m).
+                    Some(_) => {
+                        let m = measured
+                            .as_ref()
+                            .ok_or_else(|| Error::invalid("timing", "internal: no measurement"))?;
+                        let g_ee = observer.estimate().inverse() * m.g_co_bar * m.g_ee;
+                        crate::observer::EstimationUpdate {
+                            e_e: error_vector(&g_ee),
+                            g_ee,
+                            clamped: false,
+                        }
+                    }
+                    None => {
+                        events.visual_updates_skipped += 1;
+                        events.note(format!(
                         "t = {t:.4} s: no usable frame; visual update skipped, the observer coasts"
                     ));
-                    crate::observer::EstimationUpdate {
-                        e_e: Vector6::zeros(),
-                        g_ee: Pose::identity(),
-                        clamped: false,
+                        crate::observer::EstimationUpdate {
+                            e_e: Vector6::zeros(),
+                            g_ee: Pose::identity(),
+                            clamped: false,
+                        }
+                    }
+                };
+                let g_wh = arm.forward_kinematics(&q);
+                let g_ch = world.g_wc.inverse() * g_wh;
+                let g_ec = control_error(&world.g_d, &g_ch, observer.estimate(), &est.g_ee);
+                let e_c = error_vector(&g_ec);
+                let u_c_applied = command
+                    .as_ref()
+                    .map(|c| c.u_c + c.u_c_rate * (t - command_time))
+                    .unwrap_or_else(Vector6::zeros);
+                let ctx = ControlContext {
+                    t,
+                    q: &q,
+                    dq: &dq,
+                    world: &world,
+                    g_ec,
+                    g_ee: est.g_ee,
+                    e_c,
+                    e_e: est.e_e,
+                    u_c_applied,
+                    g_co_bar: *observer.estimate(),
+                    measured: usable.is_some(),
+                };
+                let cmd = controller.update(&ctx)?;
+                check_finite(
+                    t,
+                    "controller command",
+                    cmd.u_c
+                        .iter()
+                        .chain(cmd.u_e.iter())
+                        .chain(cmd.u_c_rate.iter()),
+                )?;
+                command = Some(cmd);
+                command_time = t;
+                e_c_held = e_c;
+                e_e_held = est.e_e;
+                events.control_updates += 1;
+            }
+            let cmd = command
+                .as_ref()
+                .ok_or_else(|| Error::invalid("timing.control_period", "no update at t = 0"))?;
+            // Servo.
+            if step % servo_every == 0 {
+                let u_c = cmd.u_c + cmd.u_c_rate * (t - command_time);
+                // Stopped: q̇_d = q̈_d = 0 exactly (J_b† is not needed, so a singular pose is fine).
+                let (dq_d, ddq_d) = if stopped {
+                    (DVector::zeros(arm.dof()), DVector::zeros(arm.dof()))
+                } else {
+                    (
+                        reference_velocity(arm, &q, &world.g_d, &u_c)?,
+                        reference_acceleration(arm, &q, &dq, &world.g_d, &u_c, &cmd.u_c_rate)?,
+                    )
+                };
+                let xi = &dq - &dq_d;
+                let reference = JointReference {
+                    velocity: dq_d,
+                    acceleration: ddq_d,
+                };
+                let u_xi = match &cmd.u_xi {
+                    JointInput::Feedback(k) => -xi.component_mul(k),
+                    JointInput::Hold(v) => v.clone(),
+                    JointInput::Ramp { value, rate } => value + rate * (t - command_time),
+                };
+                tau = torque_law(arm, &q, &dq, &reference, &world.g_d, &e_c_held, &u_xi);
+                check_finite(t, "torque", tau.iter())?;
+
+                // Record the true state.
+                let g_wh = arm.forward_kinematics(&q);
+                let g_ho = g_wh.inverse() * g_wo;
+                let g_co = world.g_wc.inverse() * g_wo;
+                let x_true = ErrorState {
+                    xi: xi.clone(),
+                    g_ec: world.g_d.inverse() * g_ho,
+                    g_ee: observer.estimate().inverse() * g_co,
+                };
+                let u = ErrorInput {
+                    u_xi: u_xi.clone(),
+                    u_c,
+                    u_e: cmd.u_e,
+                };
+                let v = energy(arm, &q, &x_true);
+                if let Some(prev) = last_energy {
+                    max_energy_increase = max_energy_increase.max(v - prev);
+                }
+                last_energy = Some(v);
+                records.push(Record {
+                    t,
+                    q: q.clone(),
+                    dq: dq.clone(),
+                    tau: tau.clone(),
+                    e_r: error_vector(&x_true.g_ec),
+                    e_c: e_c_held,
+                    e_e: e_e_held,
+                    xi,
+                    state_norm: x_true.vector().norm(),
+                    energy: v,
+                    stage_cost: stage_cost(&scenario.weights, &x_true, &u),
+                    p_wh: g_wh.p.into(),
+                    p_wo: g_wo.p.into(),
+                    residual: cmd.residual.unwrap_or(f64::NAN),
+                    update_us: cmd.update_us.unwrap_or(f64::NAN),
+                });
+            }
+            if step == total_steps {
+                break;
+            }
+            // Plant (with the plant's own friction, not in the controller's model) and observer.
+            (q, dq) = match &world.friction {
+                None => rk4_step_with(arm, &q, &dq, h, |_| tau.clone()),
+                Some(fr) => rk4_step_with(arm, &q, &dq, h, |v| &tau + fr.torque(v)),
+            }
+            .map_err(|e| match e {
+                // Inside an RK4 stage of a blown-up run M(q) is evaluated at non-finite q.
+                Error::SingularInertia if !tau.iter().chain(dq.iter()).all(|v| v.abs() < 1e12) => {
+                    Error::Diverged {
+                        t,
+                        what: "joint state".into(),
+                        partial: None,
                     }
                 }
-            };
-            let g_wh = arm.forward_kinematics(&q);
-            let g_ch = world.g_wc.inverse() * g_wh;
-            let g_ec = control_error(&world.g_d, &g_ch, observer.estimate(), &est.g_ee);
-            let e_c = error_vector(&g_ec);
-            let u_c_applied = command
-                .as_ref()
-                .map(|c| c.u_c + c.u_c_rate * (t - command_time))
-                .unwrap_or_else(Vector6::zeros);
-            let ctx = ControlContext {
-                t,
-                q: &q,
-                dq: &dq,
-                world: &world,
-                g_ec,
-                g_ee: est.g_ee,
-                e_c,
-                e_e: est.e_e,
-                u_c_applied,
-                g_co_bar: *observer.estimate(),
-                measured: usable.is_some(),
-            };
-            let cmd = controller.update(&ctx)?;
-            check_finite(
-                t,
-                "controller command",
-                cmd.u_c
-                    .iter()
-                    .chain(cmd.u_e.iter())
-                    .chain(cmd.u_c_rate.iter()),
-            )?;
-            command = Some(cmd);
-            command_time = t;
-            e_c_held = e_c;
-            e_e_held = est.e_e;
-            events.control_updates += 1;
-        }
-        let cmd = command
-            .as_ref()
-            .ok_or_else(|| Error::invalid("timing.control_period", "no update at t = 0"))?;
-        // Servo.
-        if step % servo_every == 0 {
-            let u_c = cmd.u_c + cmd.u_c_rate * (t - command_time);
-            // Stopped: q̇_d = q̈_d = 0 exactly (J_b† is not needed, so a singular pose is fine).
-            let (dq_d, ddq_d) = if stopped {
-                (DVector::zeros(arm.dof()), DVector::zeros(arm.dof()))
-            } else {
-                (
-                    reference_velocity(arm, &q, &world.g_d, &u_c)?,
-                    reference_acceleration(arm, &q, &dq, &world.g_d, &u_c, &cmd.u_c_rate)?,
-                )
-            };
-            let xi = &dq - &dq_d;
-            let reference = JointReference {
-                velocity: dq_d,
-                acceleration: ddq_d,
-            };
-            let u_xi = match &cmd.u_xi {
-                JointInput::Feedback(k) => -xi.component_mul(k),
-                JointInput::Hold(v) => v.clone(),
-                JointInput::Ramp { value, rate } => value + rate * (t - command_time),
-            };
-            tau = torque_law(arm, &q, &dq, &reference, &world.g_d, &e_c_held, &u_xi);
-            check_finite(t, "torque", tau.iter())?;
-
-            // Record the true state.
-            let g_wh = arm.forward_kinematics(&q);
-            let g_ho = g_wh.inverse() * g_wo;
-            let g_co = world.g_wc.inverse() * g_wo;
-            let x_true = ErrorState {
-                xi: xi.clone(),
-                g_ec: world.g_d.inverse() * g_ho,
-                g_ee: observer.estimate().inverse() * g_co,
-            };
-            let u = ErrorInput {
-                u_xi: u_xi.clone(),
-                u_c,
-                u_e: cmd.u_e,
-            };
-            let v = energy(arm, &q, &x_true);
-            if let Some(prev) = last_energy {
-                max_energy_increase = max_energy_increase.max(v - prev);
+                e => e,
+            })?;
+            check_finite(t + h, "joint state", q.iter().chain(dq.iter()))?;
+            observer.propagate(&cmd.u_e, h);
+            if step % report_every == 0 {
+                progress(step as f64 / total_steps as f64);
             }
-            last_energy = Some(v);
-            records.push(Record {
-                t,
-                q: q.clone(),
-                dq: dq.clone(),
-                tau: tau.clone(),
-                e_r: error_vector(&x_true.g_ec),
-                e_c: e_c_held,
-                e_e: e_e_held,
-                xi,
-                state_norm: x_true.vector().norm(),
-                energy: v,
-                stage_cost: stage_cost(&scenario.weights, &x_true, &u),
-                p_wh: g_wh.p.into(),
-                p_wo: g_wo.p.into(),
-                residual: cmd.residual.unwrap_or(f64::NAN),
-                update_us: cmd.update_us.unwrap_or(f64::NAN),
-            });
         }
-        if step == total_steps {
-            break;
-        }
-        // Plant (with the plant's own friction, not in the controller's model) and observer.
-        (q, dq) = match &world.friction {
-            None => rk4_step_with(arm, &q, &dq, h, |_| tau.clone()),
-            Some(fr) => rk4_step_with(arm, &q, &dq, h, |v| &tau + fr.torque(v)),
-        }
-        .map_err(|e| match e {
-            // Inside an RK4 stage of a blown-up run M(q) is evaluated at non-finite q.
-            Error::SingularInertia if !tau.iter().chain(dq.iter()).all(|v| v.abs() < 1e12) => {
-                Error::Diverged {
-                    t,
-                    what: "joint state".into(),
-                }
-            }
-            e => e,
-        })?;
-        check_finite(t + h, "joint state", q.iter().chain(dq.iter()))?;
-        observer.propagate(&cmd.u_e, h);
-        if step % report_every == 0 {
-            progress(step as f64 / total_steps as f64);
-        }
-    }
-    progress(1.0);
-    Ok(RunResult {
+        Ok(())
+    })();
+    let result = RunResult {
         records,
         events,
         max_energy_increase,
         wall_time_s: started.elapsed().as_secs_f64(),
-    })
+    };
+    match outcome {
+        Ok(()) => {
+            progress(1.0);
+            Ok(result)
+        }
+        Err(Error::Diverged { t, what, .. }) => Err(Error::Diverged {
+            t,
+            what,
+            partial: Some(Box::new(result)),
+        }),
+        Err(e) => Err(e),
+    }
 }
 
 fn check_finite<'a>(
@@ -785,6 +801,7 @@ fn check_finite<'a>(
         Err(Error::Diverged {
             t,
             what: what.to_string(),
+            partial: None,
         })
     }
 }
