@@ -12,7 +12,6 @@ use pvfc::se3::Pose;
 use pvfc::vision::{detect_blobs, project_dots, render_frame, DetectSettings, RenderSettings};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
-use std::time::Instant;
 
 fn camera() -> Camera {
     Camera {
@@ -232,50 +231,29 @@ fn fronto_parallel_dot_has_no_perspective_bias() {
 }
 
 #[test]
-fn render_and_detect_timing() {
-    // Informative: per-frame times in this (optimised) test profile; bound loosely.
+fn every_random_pose_gives_exactly_four_blobs_with_noise_and_blur() {
+    // The detector finds the four dots, and nothing else, on every frame (per-frame times are
+    // measured in `benches/vision_frame.rs`, not here).
     let cam = camera();
     let target = Target::square(0.1);
     let mut rng = StdRng::seed_from_u64(4);
-    for (label, settings) in [
-        ("noise-free", RenderSettings::default()),
-        (
-            "noise σ = 2",
-            RenderSettings {
-                noise_sigma: 2.0,
-                ..RenderSettings::default()
-            },
-        ),
-        (
-            "noise σ = 2, blur σ = 1",
-            RenderSettings {
-                noise_sigma: 2.0,
-                blur_sigma: 1.0,
-                ..RenderSettings::default()
-            },
-        ),
+    for settings in [
+        RenderSettings::default(),
+        RenderSettings {
+            noise_sigma: 2.0,
+            ..RenderSettings::default()
+        },
+        RenderSettings {
+            noise_sigma: 2.0,
+            blur_sigma: 1.0,
+            ..RenderSettings::default()
+        },
     ] {
-        let n = 50;
-        let poses: Vec<_> = (0..n).map(|_| random_pose(&mut rng, &cam, 0.16)).collect();
-        let t0 = Instant::now();
-        let frames: Vec<_> = poses
-            .iter()
-            .map(|g| render_frame(&cam, g, &target, &settings, &mut rng).expect("renders"))
-            .collect();
-        let render = t0.elapsed().as_secs_f64() / n as f64;
-        let t1 = Instant::now();
-        for f in &frames {
-            assert_eq!(detect_blobs(f, &DetectSettings::default()).blobs.len(), 4);
+        for _ in 0..50 {
+            let g = random_pose(&mut rng, &cam, 0.16);
+            let frame = render_frame(&cam, &g, &target, &settings, &mut rng).expect("renders");
+            let blobs = detect_blobs(&frame, &DetectSettings::default()).blobs;
+            assert_eq!(blobs.len(), 4, "{settings:?} at {g:?}");
         }
-        let detect = t1.elapsed().as_secs_f64() / n as f64;
-        println!(
-            "{label}: render {:.3} ms/frame, detect {:.3} ms/frame",
-            render * 1e3,
-            detect * 1e3
-        );
-        assert!(
-            render < 0.1 && detect < 0.1,
-            "render {render} s, detect {detect} s"
-        );
     }
 }
