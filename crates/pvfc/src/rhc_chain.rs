@@ -34,10 +34,10 @@ use crate::error_system::CostWeights;
 use crate::error_system::{adjoint_inv_transpose_apply, adjoint_transpose_apply};
 use crate::rhc_planar2::{
     pose_step_adjoint, quat_phi, quat_phi_vjp, quat_rotation_error, quat_rotation_error_vjp,
-    read_quat,
+    read_quat, write_pose_rates, write_pose_steps,
 };
 use crate::scalar::{c, Real};
-use crate::se3::{adjoint_apply, adjoint_inv_apply, quat, Pose};
+use crate::se3::{adjoint_apply, adjoint_inv_apply, Pose};
 use nalgebra::{Cholesky, Const, SMatrix, SVector, Vector3, Vector6};
 
 /// Constants of the specialised problem for a chain of `N` joints.
@@ -350,14 +350,6 @@ impl<const N: usize> ChainProblem<N> {
         })
     }
 
-    fn target_velocity<S: Real>(&self) -> (Vector3<S>, Vector3<S>) {
-        let v = self.v_wo.map(c::<S>);
-        (
-            Vector3::new(v[0], v[1], v[2]),
-            Vector3::new(v[3], v[4], v[5]),
-        )
-    }
-
     /// Continuous dynamics ẋ (used by C/GMRES for its `F_x ẋ` term).
     pub fn dynamics<S: Real>(&self, x: &[S], u: &[S], dx: &mut [S]) -> bool {
         let Some(f) = self.forward(x, u) else {
@@ -368,24 +360,14 @@ impl<const N: usize> ChainProblem<N> {
         let w_w = Vector3::new(f.w[3], f.w[4], f.w[5]);
         dx[..N].copy_from_slice(f.dq.as_slice());
         dx[N..o].copy_from_slice(f.dxi.as_slice());
-        let half = c::<S>(-0.5);
-        for (po, qo, p, q, lin, ang) in [
-            (o, o + 3, &f.p_ec, &f.q_ec, w_v, w_w),
-            (o + 7, o + 10, &f.p_ee, &f.q_ee, f.u_e_v, f.u_e_w),
-        ] {
-            let (vo, wo) = self.target_velocity::<S>();
-            let pd = -(lin + ang.cross(p)) + quat::to_rotation(q) * vo;
-            let ctrl = quat::mul(&[S::zero(), ang[0] * half, ang[1] * half, ang[2] * half], q);
-            let targ = quat::mul(q, &[S::zero(), -wo[0] * half, -wo[1] * half, -wo[2] * half]);
-            let qd = [
-                ctrl[0] + targ[0],
-                ctrl[1] + targ[1],
-                ctrl[2] + targ[2],
-                ctrl[3] + targ[3],
-            ];
-            dx[po..po + 3].copy_from_slice(pd.as_slice());
-            dx[qo..qo + 4].copy_from_slice(&qd);
-        }
+        write_pose_rates(
+            &self.v_wo,
+            [
+                (&f.p_ec, &f.q_ec, w_v, w_w),
+                (&f.p_ee, &f.q_ee, f.u_e_v, f.u_e_w),
+            ],
+            &mut dx[o..o + 14],
+        );
         true
     }
 
@@ -401,19 +383,15 @@ impl<const N: usize> ChainProblem<N> {
             xn[i] = x[i] + f.dq[i] * dt;
             xn[N + i] = x[N + i] + f.dxi[i] * dt;
         }
-        for (po, qo, p, q, lin, ang) in [
-            (o, o + 3, &f.p_ec, &f.q_ec, w_v, w_w),
-            (o + 7, o + 10, &f.p_ee, &f.q_ee, f.u_e_v, f.u_e_w),
-        ] {
-            let (vo, wo) = self.target_velocity::<S>();
-            let pn = p - (lin + ang.cross(p)) * dt + quat::to_rotation(q) * vo * dt;
-            let qn = quat::mul(
-                &quat::mul(&quat::exp(&(-ang * dt)), q),
-                &quat::exp(&(wo * dt)),
-            );
-            xn[po..po + 3].copy_from_slice(pn.as_slice());
-            xn[qo..qo + 4].copy_from_slice(&qn);
-        }
+        write_pose_steps(
+            &self.v_wo,
+            [
+                (&f.p_ec, &f.q_ec, w_v, w_w),
+                (&f.p_ee, &f.q_ee, f.u_e_v, f.u_e_w),
+            ],
+            dt,
+            &mut xn[o..o + 14],
+        );
         true
     }
 

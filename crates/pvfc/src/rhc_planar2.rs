@@ -197,14 +197,6 @@ impl Planar2Problem {
         })
     }
 
-    fn target_velocity<S: Real>(&self) -> (Vector3<S>, Vector3<S>) {
-        let v = self.v_wo.map(c::<S>);
-        (
-            Vector3::new(v[0], v[1], v[2]),
-            Vector3::new(v[3], v[4], v[5]),
-        )
-    }
-
     /// Continuous dynamics ẋ (used by C/GMRES for its `F_x ẋ` term).
     pub fn dynamics<S: Real>(&self, x: &[S], u: &[S], dx: &mut [S]) -> bool {
         let Some(f) = self.forward(x, u) else {
@@ -216,24 +208,14 @@ impl Planar2Problem {
         dx[1] = f.dq[1];
         dx[2] = f.dxi[0];
         dx[3] = f.dxi[1];
-        let half = c::<S>(-0.5);
-        for (po, qo, p, q, lin, ang) in [
-            (4, 7, &f.p_ec, &f.q_ec, w_v, w_w),
-            (11, 14, &f.p_ee, &f.q_ee, f.u_e_v, f.u_e_w),
-        ] {
-            let (vo, wo) = self.target_velocity::<S>();
-            let pd = -(lin + ang.cross(p)) + quat::to_rotation(q) * vo;
-            let ctrl = quat::mul(&[S::zero(), ang[0] * half, ang[1] * half, ang[2] * half], q);
-            let targ = quat::mul(q, &[S::zero(), -wo[0] * half, -wo[1] * half, -wo[2] * half]);
-            let qd = [
-                ctrl[0] + targ[0],
-                ctrl[1] + targ[1],
-                ctrl[2] + targ[2],
-                ctrl[3] + targ[3],
-            ];
-            dx[po..po + 3].copy_from_slice(pd.as_slice());
-            dx[qo..qo + 4].copy_from_slice(&qd);
-        }
+        write_pose_rates(
+            &self.v_wo,
+            [
+                (&f.p_ec, &f.q_ec, w_v, w_w),
+                (&f.p_ee, &f.q_ee, f.u_e_v, f.u_e_w),
+            ],
+            &mut dx[4..18],
+        );
         true
     }
 
@@ -248,19 +230,15 @@ impl Planar2Problem {
         xn[1] = x[1] + f.dq[1] * dt;
         xn[2] = x[2] + f.dxi[0] * dt;
         xn[3] = x[3] + f.dxi[1] * dt;
-        for (po, qo, p, q, lin, ang) in [
-            (4, 7, &f.p_ec, &f.q_ec, w_v, w_w),
-            (11, 14, &f.p_ee, &f.q_ee, f.u_e_v, f.u_e_w),
-        ] {
-            let (vo, wo) = self.target_velocity::<S>();
-            let pn = p - (lin + ang.cross(p)) * dt + quat::to_rotation(q) * vo * dt;
-            let qn = quat::mul(
-                &quat::mul(&quat::exp(&(-ang * dt)), q),
-                &quat::exp(&(wo * dt)),
-            );
-            xn[po..po + 3].copy_from_slice(pn.as_slice());
-            xn[qo..qo + 4].copy_from_slice(&qn);
-        }
+        write_pose_steps(
+            &self.v_wo,
+            [
+                (&f.p_ec, &f.q_ec, w_v, w_w),
+                (&f.p_ee, &f.q_ee, f.u_e_v, f.u_e_w),
+            ],
+            dt,
+            &mut xn[4..18],
+        );
         true
     }
 
@@ -458,6 +436,62 @@ impl Planar2Problem {
         quat_phi_vjp(&read_quat(x, 14), rho, &mut bq);
         g[14..18].copy_from_slice(&bq);
         true
+    }
+}
+
+/// A pose `(p, Q)` of the state and the spatial velocity `(lin, ang)` that moves it.
+pub(crate) type PoseMotion<'a, S> = (&'a Vector3<S>, &'a [S; 4], Vector3<S>, Vector3<S>);
+
+/// The target's body velocity `(v_wo, ω_wo)` in the scalar type.
+fn split_target_velocity<S: Real>(v_wo: &Vector6<f64>) -> (Vector3<S>, Vector3<S>) {
+    let v = v_wo.map(c::<S>);
+    (
+        Vector3::new(v[0], v[1], v[2]),
+        Vector3::new(v[3], v[4], v[5]),
+    )
+}
+
+/// Rates of the two poses `[g_ec, g_ee]` of the state (shared by every arm's model), written to
+/// `out = [ṗ_ec; Q̇_ec; ṗ_ee; Q̇_ee]` (14 entries): `ṗ = −(lin + ang × p) + R(Q) v_wo`,
+/// `Q̇ = ½ [0, −ang] ⊗ Q + ½ Q ⊗ [0, ω_wo]` with the signs of the spatial form (module docs).
+#[inline]
+pub(crate) fn write_pose_rates<S: Real>(
+    v_wo: &Vector6<f64>,
+    poses: [PoseMotion<'_, S>; 2],
+    out: &mut [S],
+) {
+    let (vo, wo) = split_target_velocity::<S>(v_wo);
+    let half = c::<S>(-0.5);
+    for (k, (p, q, lin, ang)) in poses.into_iter().enumerate() {
+        let pd = -(lin + ang.cross(p)) + quat::to_rotation(q) * vo;
+        let ctrl = quat::mul(&[S::zero(), ang[0] * half, ang[1] * half, ang[2] * half], q);
+        let targ = quat::mul(q, &[S::zero(), -wo[0] * half, -wo[1] * half, -wo[2] * half]);
+        let o = 7 * k;
+        out[o..o + 3].copy_from_slice(pd.as_slice());
+        for j in 0..4 {
+            out[o + 3 + j] = ctrl[j] + targ[j];
+        }
+    }
+}
+
+/// The pose part of the discrete step Φ (spatial form, module docs), written to
+/// `out = [p_ec⁺; Q_ec⁺; p_ee⁺; Q_ee⁺]`: `p⁺ = p − Δτ (lin + ang × p) + Δτ R(Q) v_wo`,
+/// `Q⁺ = exp(−Δτ ang) ⊗ Q ⊗ exp(Δτ ω_wo)`.
+#[inline]
+pub(crate) fn write_pose_steps<S: Real>(
+    v_wo: &Vector6<f64>,
+    poses: [PoseMotion<'_, S>; 2],
+    dt: S,
+    out: &mut [S],
+) {
+    let (vo, wo) = split_target_velocity::<S>(v_wo);
+    let f = quat::exp(&(wo * dt));
+    for (k, (p, q, lin, ang)) in poses.into_iter().enumerate() {
+        let pn = p - (lin + ang.cross(p)) * dt + quat::to_rotation(q) * vo * dt;
+        let qn = quat::mul(&quat::mul(&quat::exp(&(-ang * dt)), q), &f);
+        let o = 7 * k;
+        out[o..o + 3].copy_from_slice(pn.as_slice());
+        out[o + 3..o + 7].copy_from_slice(&qn);
     }
 }
 
