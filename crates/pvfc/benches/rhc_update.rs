@@ -85,38 +85,46 @@ impl pvfc::sim::Controller for Recorder {
 
 /// Replays the closed loop's own sequence of states (the transient included, where GMRES uses
 /// all k_max iterations), timing only the updates.
-fn bench_closed_loop(c: &mut Criterion) {
-    let s = Scenario::load("paper-sim").expect("embedded scenario");
+/// The solver states a closed-loop run of `s` hands the controller, update by update.
+fn recorded_states(s: &Scenario) -> Vec<Vec<f64>> {
     let mut rec = Recorder {
-        inner: pvfc::rhc::RhcController::from_scenario(&s, false).expect("valid"),
+        inner: pvfc::rhc::RhcController::from_scenario(s, false).expect("valid"),
         states: Vec::new(),
     };
-    pvfc::sim::simulate(&s, &mut rec, |_| {}).expect("runs");
-    let states = rec.states;
+    pvfc::sim::simulate(s, &mut rec, |_| {}).expect("runs");
+    rec.states
+}
+
+/// Time of `iters` updates replaying `states` (1 ms apart) on solvers from `fresh`, restarting
+/// from a fresh solver at the end of the recording; only the updates are timed.
+fn replay(iters: u64, states: &[Vec<f64>], fresh: impl Fn() -> Cgmres<VisualServoOcp>) -> Duration {
+    let mut total = Duration::ZERO;
+    let mut done = 0u64;
+    while done < iters {
+        let mut solver = fresh();
+        for (k, x) in states.iter().enumerate().skip(1) {
+            if done == iters {
+                break;
+            }
+            let start = std::time::Instant::now();
+            black_box(
+                solver
+                    .update(k as f64 * 1e-3, black_box(x))
+                    .expect("update"),
+            );
+            total += start.elapsed();
+            done += 1;
+        }
+    }
+    total
+}
+
+fn bench_closed_loop(c: &mut Criterion) {
+    let states = recorded_states(&Scenario::load("paper-sim").expect("embedded scenario"));
     let mut g = c.benchmark_group("rhc_closed_loop");
     g.measurement_time(Duration::from_secs(5)).sample_size(20);
     g.bench_function("paper_T0.02_N20_hand_3s_replay_per_update", |b| {
-        b.iter_custom(|iters| {
-            let mut total = Duration::ZERO;
-            let mut done = 0u64;
-            while done < iters {
-                let (mut solver, _) = setup(0.02, 20, false);
-                for (k, x) in states.iter().enumerate().skip(1) {
-                    if done == iters {
-                        break;
-                    }
-                    let start = std::time::Instant::now();
-                    black_box(
-                        solver
-                            .update(k as f64 * 1e-3, black_box(x))
-                            .expect("update"),
-                    );
-                    total += start.elapsed();
-                    done += 1;
-                }
-            }
-            total
-        })
+        b.iter_custom(|iters| replay(iters, &states, || setup(0.02, 20, false).0))
     });
     g.finish();
 }
@@ -178,39 +186,18 @@ fn bench_puma(c: &mut Criterion) {
 
     // Replay of the whole 4 s closed loop (transient, motion, rest), hand-written gradient,
     // timing only the updates.
-    let s = Scenario::load("puma-3d").expect("embedded scenario");
-    let mut rec = Recorder {
-        inner: pvfc::rhc::RhcController::from_scenario(&s, false).expect("valid"),
-        states: Vec::new(),
-    };
-    pvfc::sim::simulate(&s, &mut rec, |_| {}).expect("runs");
-    let states = rec.states;
+    let states = recorded_states(&Scenario::load("puma-3d").expect("embedded scenario"));
     let mut g = c.benchmark_group("rhc_closed_loop_puma");
     g.measurement_time(Duration::from_secs(5)).sample_size(20);
     g.bench_function("puma3d_hand_4s_replay_per_update", |b| {
         b.iter_custom(|iters| {
-            let mut total = Duration::ZERO;
-            let mut done = 0u64;
-            while done < iters {
+            replay(iters, &states, || {
                 let (mut solver, _) = setup_puma(false);
                 solver
                     .solve_to_convergence(0.0, &states[0], 1e-8, 50)
                     .expect("converges");
-                for (k, x) in states.iter().enumerate().skip(1) {
-                    if done == iters {
-                        break;
-                    }
-                    let start = std::time::Instant::now();
-                    black_box(
-                        solver
-                            .update(k as f64 * 1e-3, black_box(x))
-                            .expect("update"),
-                    );
-                    total += start.elapsed();
-                    done += 1;
-                }
-            }
-            total
+                solver
+            })
         })
     });
     g.finish();
