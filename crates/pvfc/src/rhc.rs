@@ -458,7 +458,9 @@ pub struct RhcSettings {
 #[serde(rename_all = "kebab-case")]
 pub enum UcHold {
     /// Continuous: from the value applied at the update, a ramp that reaches the solver's
-    /// `u_c + u̇_c Δt` at the next update (one update period of lag, no jump in `q̇_d`).
+    /// `u_c + u̇_c Δt` at the next update (one update period of lag, no jump in `q̇_d`). This
+    /// departs from eq. (25) `u_RH(t) = u*(t)` for the `u_c` part only (`u_ξ`, `u_e` are
+    /// applied as `u*(t_k)`); `Extrapolate` is eq. (25) to the letter.
     #[default]
     Continuous,
     /// The solver's `u_c(t_k)` from the update on, extrapolated with its rate `u̇_c` (jumps at
