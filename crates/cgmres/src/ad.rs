@@ -3,6 +3,8 @@
 //! The per-stage work of the costate sweep is the gradient of the scalar
 //! `s(x, u) = λ_{i+1}ᵀ Φ(t_i, x, u, Δτ) + l(t_i, x, u) Δτ` with respect to `(x, u)`; it is computed
 //! in chunks of `K` directions with [`DualSVec64<K>`], from dual-number buffers allocated once.
+//! The barrier terms of the constraints need the vector–Jacobian product `wᵀ ∂c/∂(x, u)`, the
+//! gradient of the scalar `wᵀ c(t, x, u)`, computed the same way.
 
 use nalgebra::{Const, U1};
 use num_dual::DualSVec64;
@@ -16,15 +18,17 @@ pub(crate) struct DualBuf<const K: usize> {
     x: Vec<DualSVec64<K>>,
     u: Vec<DualSVec64<K>>,
     out: Vec<DualSVec64<K>>,
+    c: Vec<DualSVec64<K>>,
 }
 
 impl<const K: usize> DualBuf<K> {
-    fn new(nx: usize, nu: usize) -> Self {
+    fn new(nx: usize, nu: usize, nc: usize) -> Self {
         let z = DualSVec64::<K>::from_re(0.0);
         Self {
             x: vec![z; nx],
             u: vec![z; nu],
             out: vec![z; nx],
+            c: vec![z; nc],
         }
     }
 
@@ -104,6 +108,42 @@ impl<const K: usize> DualBuf<K> {
         }
     }
 
+    /// `gx = wᵀ ∂c/∂x`, `gu = wᵀ ∂c/∂u` (overwritten).
+    #[allow(clippy::too_many_arguments)]
+    fn constraint_vjp<P: OcpProblem>(
+        &mut self,
+        p: &P,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        w: &[f64],
+        gx: &mut [f64],
+        gu: &mut [f64],
+    ) {
+        let nx = x.len();
+        let n = nx + u.len();
+        let td = DualSVec64::<K>::from_re(t);
+        let mut c = 0;
+        while c < n {
+            self.seed(x, u, c, false);
+            p.constraints(td, &self.x, &self.u, &mut self.c);
+            let mut s = DualSVec64::<K>::from_re(0.0);
+            for (cj, &wj) in self.c.iter().zip(w) {
+                s += *cj * wj;
+            }
+            let e = s.eps.unwrap_generic(Const::<K>, U1);
+            for k in 0..K.min(n - c) {
+                let d = c + k;
+                if d < nx {
+                    gx[d] = e[k];
+                } else {
+                    gu[d - nx] = e[k];
+                }
+            }
+            c += K;
+        }
+    }
+
     fn terminal<P: OcpProblem>(&mut self, p: &P, t: f64, x: &[f64], g: &mut [f64]) {
         let n = x.len();
         let td = DualSVec64::<K>::from_re(t);
@@ -151,15 +191,16 @@ pub(crate) struct AdScratch {
 }
 
 impl AdScratch {
-    pub(crate) fn new(nx: usize, nu: usize) -> Self {
+    /// Buffers for `n_x` states, `n_u` inputs and `n_c` constraints.
+    pub(crate) fn new(nx: usize, nu: usize, nc: usize) -> Self {
         let n = nx + nu;
         let chunk = match n {
-            0..=2 => Chunk::K2(DualBuf::new(nx, nu)),
-            3..=4 => Chunk::K4(DualBuf::new(nx, nu)),
-            5..=6 => Chunk::K6(DualBuf::new(nx, nu)),
-            7..=8 => Chunk::K8(DualBuf::new(nx, nu)),
-            9..=12 => Chunk::K12(DualBuf::new(nx, nu)),
-            _ => Chunk::K16(DualBuf::new(nx, nu)),
+            0..=2 => Chunk::K2(DualBuf::new(nx, nu, nc)),
+            3..=4 => Chunk::K4(DualBuf::new(nx, nu, nc)),
+            5..=6 => Chunk::K6(DualBuf::new(nx, nu, nc)),
+            7..=8 => Chunk::K8(DualBuf::new(nx, nu, nc)),
+            9..=12 => Chunk::K12(DualBuf::new(nx, nu, nc)),
+            _ => Chunk::K16(DualBuf::new(nx, nu, nc)),
         };
         Self { chunk }
     }
@@ -178,6 +219,21 @@ impl AdScratch {
         gu: &mut [f64],
     ) {
         dispatch!(self, b => b.stage(p, t, x, u, dt, lam, gx, gu))
+    }
+
+    /// AD path: `gx = wᵀ ∂c/∂x`, `gu = wᵀ ∂c/∂u` (overwritten).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn constraint_vjp<P: OcpProblem>(
+        &mut self,
+        p: &P,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        w: &[f64],
+        gx: &mut [f64],
+        gu: &mut [f64],
+    ) {
+        dispatch!(self, b => b.constraint_vjp(p, t, x, u, w, gx, gu))
     }
 
     /// AD path: `g = ∂φ/∂x(t, x)ᵀ`.
@@ -208,6 +264,27 @@ pub(crate) fn stage_gradient<P: OcpProblem>(
 ) {
     if !p.stage_gradient(t, x, u, dt, lam, gx, gu) {
         ad.stage_gradient(p, t, x, u, dt, lam, gx, gu);
+    }
+}
+
+/// Constraint vector–Jacobian product `gx = wᵀ ∂c/∂x`, `gu = wᵀ ∂c/∂u` (overwritten): the
+/// user's hand-written path if it answers, else AD.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub(crate) fn constraint_vjp<P: OcpProblem>(
+    p: &P,
+    ad: &mut AdScratch,
+    t: f64,
+    x: &[f64],
+    u: &[f64],
+    w: &[f64],
+    gx: &mut [f64],
+    gu: &mut [f64],
+) {
+    gx.iter_mut().for_each(|v| *v = 0.0);
+    gu.iter_mut().for_each(|v| *v = 0.0);
+    if !p.constraint_vjp(t, x, u, w, gx, gu) {
+        ad.constraint_vjp(p, t, x, u, w, gx, gu);
     }
 }
 
@@ -273,7 +350,7 @@ pub fn check_derivatives<P: OcpProblem>(
 ) -> Result<DerivativeCheck, CgmresError> {
     let nx = problem.state_dim();
     let nu = problem.input_dim();
-    let mut ad = AdScratch::new(nx, nu);
+    let mut ad = AdScratch::new(nx, nu, 0);
     let (mut hx, mut hu, mut ax, mut au) =
         (vec![0.0; nx], vec![0.0; nu], vec![0.0; nx], vec![0.0; nu]);
     let mut out = DerivativeCheck {
@@ -321,6 +398,75 @@ pub fn check_derivatives<P: OcpProblem>(
             let e = rel_err(&hx, &ax);
             let prev = out.terminal_max_error.unwrap_or(0.0);
             out.terminal_max_error = Some(if e.is_nan() { f64::NAN } else { prev.max(e) });
+        }
+    }
+    Ok(out)
+}
+
+/// One point at which [`check_constraint_derivatives`] compares the hand-written
+/// [`OcpProblem::constraint_vjp`] with AD.
+#[derive(Clone, Copy, Debug)]
+pub struct ConstraintPoint<'a> {
+    /// Time `t`.
+    pub t: f64,
+    /// State `x` (length `n_x`).
+    pub x: &'a [f64],
+    /// Input `u` (length `n_u`).
+    pub u: &'a [f64],
+    /// Weights `w` (length `n_c`), e.g. the multipliers `ν_j = `[`Barrier::derivative`]`(c_j)`
+    /// or any vector (all of them test every row of `∂c/∂(x, u)`).
+    ///
+    /// [`Barrier::derivative`]: crate::Barrier::derivative
+    pub weights: &'a [f64],
+}
+
+/// Compares a problem's hand-written [`OcpProblem::constraint_vjp`] with the AD path at the given
+/// points: the largest relative error (as in [`DerivativeCheck`]) over `[wᵀ∂c/∂x, wᵀ∂c/∂u]`, or
+/// `None` where the hook returned `false` at every point. The hand-written path is called with
+/// non-zero `gx`, `gu` so that one that overwrites instead of adding is caught. Allocates.
+pub fn check_constraint_derivatives<P: OcpProblem>(
+    problem: &P,
+    points: &[ConstraintPoint<'_>],
+) -> Result<Option<f64>, CgmresError> {
+    let nx = problem.state_dim();
+    let nu = problem.input_dim();
+    let nc = problem.constraint_dim();
+    let mut ad = AdScratch::new(nx, nu, nc);
+    let (mut hx, mut hu, mut ax, mut au) =
+        (vec![0.0; nx], vec![0.0; nu], vec![0.0; nx], vec![0.0; nu]);
+    let mut out: Option<f64> = None;
+    for p in points {
+        for (what, len, expected) in [
+            ("x", p.x.len(), nx),
+            ("u", p.u.len(), nu),
+            ("weights", p.weights.len(), nc),
+        ] {
+            if len != expected {
+                return Err(CgmresError::DimensionMismatch {
+                    what,
+                    expected,
+                    got: len,
+                });
+            }
+        }
+        // Offsets 1, 2, … so that adding is distinguished from overwriting.
+        hx.iter_mut()
+            .enumerate()
+            .for_each(|(k, v)| *v = 1.0 + k as f64);
+        hu.iter_mut()
+            .enumerate()
+            .for_each(|(k, v)| *v = -1.0 - k as f64);
+        if problem.constraint_vjp(p.t, p.x, p.u, p.weights, &mut hx, &mut hu) {
+            hx.iter_mut()
+                .enumerate()
+                .for_each(|(k, v)| *v -= 1.0 + k as f64);
+            hu.iter_mut()
+                .enumerate()
+                .for_each(|(k, v)| *v += 1.0 + k as f64);
+            ad.constraint_vjp(problem, p.t, p.x, p.u, p.weights, &mut ax, &mut au);
+            let e = rel_err(&hx, &ax).max(rel_err(&hu, &au));
+            let prev = out.unwrap_or(0.0);
+            out = Some(if e.is_nan() { f64::NAN } else { prev.max(e) });
         }
     }
     Ok(out)

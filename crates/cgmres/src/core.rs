@@ -1,8 +1,12 @@
 //! Evaluation of the discretized optimality conditions: forward state sweep, backward costate
 //! sweep and the residual `F(U, x, t)` (crate docs, "Method").
+//!
+//! Every stage is evaluated with the effective stage cost `l̃ = l + μ Σ_j β_δ(−c_j)` (crate
+//! docs, "Constraints"): [`Constraints::add_stage`] adds its barrier terms to what the user's
+//! (or AD's) `stage_gradient` returned, [`Constraints::cost`] to the stage cost.
 
-use crate::ad::{stage_gradient, terminal_gradient, AdScratch};
-use crate::problem::{InputBound, OcpProblem};
+use crate::ad::{constraint_vjp, stage_gradient, terminal_gradient, AdScratch};
+use crate::problem::{Barrier, InputBound, OcpProblem};
 use crate::settings::Settings;
 
 /// The problem with its dimensions, bounds and AD scratch: everything an evaluation of F needs.
@@ -16,10 +20,82 @@ pub(crate) struct Core<P> {
     pub n: usize,
     pub bounds: Vec<InputBound>,
     pub ad: AdScratch,
+    /// Constraints `c ≤ 0`, their barrier and scratch.
+    pub cons: Constraints,
     /// Time at which the growing horizon starts (`T(t_0) = 0`).
     pub t0: f64,
     gx: Vec<f64>,
     xtmp: Vec<f64>,
+}
+
+/// The stage constraints `c(t, x, u) ≤ 0` with their relaxed barrier: dimension, parameters and
+/// scratch (allocated once).
+#[derive(Clone, Debug)]
+pub(crate) struct Constraints {
+    /// `n_c`.
+    pub nc: usize,
+    pub barrier: Barrier,
+    /// `c(t, x, u)`, then the multipliers `ν_j = d[μβ_δ(−c_j)]/dc_j`.
+    c: Vec<f64>,
+    gx: Vec<f64>,
+    gu: Vec<f64>,
+}
+
+impl Constraints {
+    fn new(nc: usize, barrier: Barrier, nx: usize, nu: usize) -> Self {
+        Self {
+            nc,
+            barrier,
+            c: vec![0.0; nc],
+            gx: vec![0.0; nx],
+            gu: vec![0.0; nu],
+        }
+    }
+
+    /// Barrier part of the stage cost, `μ Σ_j β_δ(−c_j(t, x, u))` (0 without constraints).
+    #[inline]
+    pub(crate) fn cost<P: OcpProblem>(&mut self, p: &P, t: f64, x: &[f64], u: &[f64]) -> f64 {
+        if self.nc == 0 {
+            return 0.0;
+        }
+        p.constraints(t, x, u, &mut self.c);
+        self.c.iter().map(|&c| self.barrier.value(c)).sum()
+    }
+
+    /// Adds the barrier terms of one stage to its gradients: with `ν_j = `
+    /// [`Barrier::derivative`]`(c_j)`, `gx += Δτ Σ_j ν_j (∂c_j/∂x)ᵀ` (the costate) and
+    /// `gu += Σ_j ν_j (∂c_j/∂u)ᵀ` (the residual `F_i`, already divided by Δτ). At `Δτ = 0` only
+    /// the `u` part.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    pub(crate) fn add_stage<P: OcpProblem>(
+        &mut self,
+        p: &P,
+        ad: &mut AdScratch,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        dt: f64,
+        gx: &mut [f64],
+        gu: &mut [f64],
+    ) {
+        if self.nc == 0 {
+            return;
+        }
+        p.constraints(t, x, u, &mut self.c);
+        for c in self.c.iter_mut() {
+            *c = self.barrier.derivative(*c);
+        }
+        constraint_vjp(p, ad, t, x, u, &self.c, &mut self.gx, &mut self.gu);
+        if dt != 0.0 {
+            for (g, &a) in gx.iter_mut().zip(&self.gx) {
+                *g += dt * a;
+            }
+        }
+        for (g, &a) in gu.iter_mut().zip(&self.gu) {
+            *g += a;
+        }
+    }
 }
 
 /// Adds the dummy-input terms to one stage's residual block `f` at the block `z = [u; v; μ]`:
@@ -43,8 +119,10 @@ impl<P: OcpProblem> Core<P> {
         let nu = p.input_dim();
         let nz = nu + 2 * bounds.len();
         let n = settings.n_steps;
+        let nc = p.constraint_dim();
         Self {
-            ad: AdScratch::new(nx, nu),
+            ad: AdScratch::new(nx, nu, nc),
+            cons: Constraints::new(nc, p.barrier(), nx, nu),
             p,
             settings,
             nx,
@@ -68,7 +146,8 @@ impl<P: OcpProblem> Core<P> {
     ///
     /// `x_0 = x0`, `x_{i+1} = Φ(t_i, x_i, u_i, Δτ) − o^x_i`;
     /// `λ_N = ∂φ/∂x(x_N)ᵀ − o^λ_N`, `λ_i = ∂s_i/∂x − o^λ_i` (`i ≥ 1`);
-    /// `F_i = (∂s_i/∂u)/Δτ` + dummy-input terms, with `s_i = λ_{i+1}ᵀΦ + l Δτ`.
+    /// `F_i = (∂s_i/∂u)/Δτ` + dummy-input terms, with `s_i = λ_{i+1}ᵀΦ + l̃ Δτ` (the barrier
+    /// terms by [`Constraints::add_stage`]).
     ///
     /// `xs`, `ls` hold `(N+1)·n_x` values, `f` holds `N·n_z`; `off = (o^x_0..o^x_{N−1},
     /// o^λ_1..o^λ_N)`, each `N·n_x`.
@@ -122,6 +201,16 @@ impl<P: OcpProblem> Core<P> {
                 &zi[..nu],
                 dt,
                 lnext,
+                li,
+                &mut fi[..nu],
+            );
+            self.cons.add_stage(
+                &self.p,
+                &mut self.ad,
+                t + i as f64 * dt,
+                &xs[i * nx..(i + 1) * nx],
+                &zi[..nu],
+                dt,
                 li,
                 &mut fi[..nu],
             );
@@ -181,6 +270,16 @@ impl<P: OcpProblem> Core<P> {
                 &mut self.gx,
                 &mut fi[..nu],
             );
+            self.cons.add_stage(
+                &self.p,
+                &mut self.ad,
+                ti,
+                xi,
+                &zi[..nu],
+                dt,
+                &mut self.gx,
+                &mut fi[..nu],
+            );
             add_bound_terms(&self.bounds, nu, zi, fi);
             if i >= 1 {
                 for ((r, &a), &b) in fl[(i - 1) * nx..i * nx]
@@ -210,7 +309,8 @@ impl<P: OcpProblem> Core<P> {
     }
 
     /// Zero-horizon residual of one block `z = [u; v; μ]`: with `T = 0` all stages see
-    /// `x = x0` and `λ = ∂φ/∂x(x0)ᵀ`, so `F = ∂H/∂u(x0, u, λ)` + dummy-input terms.
+    /// `x = x0` and `λ = ∂φ/∂x(x0)ᵀ`, so `F = ∂H/∂u(x0, u, λ)` (`H = l̃ + λᵀf`, barrier
+    /// terms included) + dummy-input terms.
     pub(crate) fn zero_horizon_block(&mut self, z: &[f64], x0: &[f64], t: f64, f: &mut [f64]) {
         let nu = self.nu;
         terminal_gradient(&self.p, &mut self.ad, t, x0, &mut self.xtmp);
@@ -225,11 +325,22 @@ impl<P: OcpProblem> Core<P> {
             &mut self.gx,
             &mut f[..nu],
         );
+        self.cons.add_stage(
+            &self.p,
+            &mut self.ad,
+            t,
+            x0,
+            &z[..nu],
+            0.0,
+            &mut self.gx,
+            &mut f[..nu],
+        );
         add_bound_terms(&self.bounds, nu, z, f);
     }
 
-    /// Discrete cost `J_d = Σ_i l(t_i, x_i, u_i) Δτ + φ(t_N, x_N)` along the forward sweep
-    /// (`xs`: `(N+1)·n_x` scratch). Dummy-input penalties are not included.
+    /// Discrete cost `J_d = Σ_i l̃(t_i, x_i, u_i) Δτ + φ(t_N, x_N)` along the forward sweep
+    /// (`xs`: `(N+1)·n_x` scratch), `l̃ = l + μ Σ_j β_δ(−c_j)`. Dummy-input penalties are not
+    /// included.
     pub(crate) fn discrete_cost(&mut self, u: &[f64], x0: &[f64], t: f64, xs: &mut [f64]) -> f64 {
         let (nx, nu, nz, n) = (self.nx, self.nu, self.nz, self.n);
         let dt = self.horizon(t) / n as f64;
@@ -240,7 +351,7 @@ impl<P: OcpProblem> Core<P> {
             let xi = &done[i * nx..];
             let ui = &u[i * nz..i * nz + nu];
             let ti = t + i as f64 * dt;
-            j += self.p.stage_cost(ti, xi, ui) * dt;
+            j += (self.p.stage_cost(ti, xi, ui) + self.cons.cost(&self.p, ti, xi, ui)) * dt;
             self.p.step(ti, xi, ui, dt, &mut rest[..nx]);
         }
         j + self

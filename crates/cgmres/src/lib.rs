@@ -1,7 +1,8 @@
 //! Ohtsuka's continuation/GMRES (C/GMRES) real-time nonlinear model predictive control.
 //!
 //! The user writes only the model — dynamics `f(t, x, u)`, stage cost `l(t, x, u)`, terminal
-//! cost `φ(t, x)`, dimensions, optional input bounds and optionally a discrete step Φ — once,
+//! cost `φ(t, x)`, dimensions, optional input bounds, optional inequality constraints
+//! `c(t, x, u) ≤ 0` and optionally a discrete step Φ — once,
 //! generically over the scalar ([`OcpProblem`], [`Real`]). The solver owns the discretization,
 //! derives every derivative exactly by forward-mode automatic differentiation (chunked
 //! `DualSVec64<K>`, allocation-free), and runs one continuation step per sampling period.
@@ -18,14 +19,45 @@
 //!   `U ← U + U̇ Δt`.
 //! - Bounds `u_min ≤ u_j ≤ u_max` by Ohtsuka's dummy input: `(u − u_min)(u − u_max) + v² = 0`,
 //!   penalty `−r_v v` in `l`, multiplier `μ`; per stage the unknowns are `[u; v; μ]`.
+//! - Constraints `c(t, x, u) ≤ 0` ([`OcpProblem::constraints`]) by a relaxed logarithmic
+//!   barrier in the stage cost (module "Constraints" below).
 //! - [`Shooting::Multiple`]: the states and costates are unknowns too, their residuals decay as
 //!   `e^{−ζt}`, and the linear system is condensed so GMRES still runs in the space of U.
+//!
+//! # Constraints: relaxed logarithmic barrier
+//! Stage constraints `c(t, x, u) ≤ 0` (`n_c` = [`OcpProblem::constraint_dim`] per stage,
+//! stages `i = 0..N−1`) enter the stage cost: the solver works everywhere (cost, costates,
+//! residual, zero-horizon initialisation, multiple shooting, the cost-based solves) with
+//!
+//! `l̃ = l + μ Σ_j β_δ(−c_j(t, x, u))`, `β_δ(z) = −ln z` (`z > δ`),
+//! `β_δ(z) = ½[((z − 2δ)/δ)² − 1] − ln δ` (`z ≤ δ`),
+//!
+//! the relaxed barrier (Hauser–Saccon; Feller–Ebenbauer, k = 2) on the slack `z = −c`, C² and
+//! finite for every z, so an infeasible start or predicted trajectory is finite ([`Barrier`]:
+//! `μ` = `weight`, `δ` = `relaxation`). With `ν_j = `[`Barrier::derivative`]`(c_j) ≥ 0`:
+//! - `J_d` gains `Σ_i μ Σ_j β_δ(−c_j) Δτ`;
+//! - the costate `λ_i` gains `Δτ Σ_j ν_j (∂c_j/∂x)ᵀ`, `F_i` gains `Σ_j ν_j (∂c_j/∂u)ᵀ`
+//!   (vector–Jacobian products from [`OcpProblem::constraint_vjp`] or forward-mode AD; check a
+//!   hand-written one with [`check_constraint_derivatives`]).
+//!
+//! Why: the OCP stays a smooth unconstrained minimisation of a cost, so `Δτ F = ∇_U J_d` still
+//! holds, the continuation stays smooth, and the globalised initial solve below works on
+//! constrained problems (unlike the dummy-input bounds). What it costs: the solution is the
+//! barrier problem's — interior, within O(μ) of the hard-constrained optimum while the slacks
+//! stay above δ; a constraint whose multiplier would exceed `2μ/δ` is violated (its slack goes
+//! below 0 inside the quadratic extension), so choose `δ ≪ μ/ν` for the expected multipliers.
+//! `ν_j` is the multiplier of the hard-constrained problem in continuous-time scaling (stage
+//! multiplier `ν_j Δτ` of `J_d`), with complementarity `ν_j z_j = μ` where `z_j > δ`; the
+//! stationarity of that problem's Lagrangian is `F = 0`. [`Cgmres::constraint_values`] gives the
+//! `c_j` along the predicted trajectory (active constraints, multipliers). Constraints and the
+//! input bounds may coexist (the dummy-input rows are unchanged).
 //!
 //! # Globalised initial solve (problems without input bounds)
 //! Newton on `F = 0` ([`Cgmres::solve_to_convergence`]) converges to any stationary point of
 //! J_d, saddles included (reported for the pvfc application's OCP: a saddle with cost 0.399
 //! where a minimum with 0.247 exists), and descent-then-Newton stops at whatever local minimum
-//! its basin holds. Without input bounds `Δτ F = ∇_U J_d` exactly, so the crate also minimises J_d:
+//! its basin holds. Without input bounds `Δτ F = ∇_U J_d` exactly (with constraints too: J_d is
+//! then the barrier cost), so the crate also minimises J_d:
 //! - [`Cgmres::minimise_cost`]: L-BFGS on J_d (memory 10, Armijo, steepest-descent restart).
 //! - [`Cgmres::hessian_product`]: `H v ≈ Δτ [F(U + εv) − F(U − εv)]/(2ε)`,
 //!   `ε = 5·10⁻⁷ (1 + ‖U‖∞)/‖v‖`, two gradient sweeps, measured 10⁻⁸ of `‖H‖` or better.
@@ -124,7 +156,8 @@
 //!
 //! A hand-written derivative path for the hot loop can be provided by overriding
 //! [`OcpProblem::stage_gradient`] / [`OcpProblem::terminal_gradient`]; test it against AD with
-//! [`check_derivatives`].
+//! [`check_derivatives`]; likewise [`OcpProblem::constraint_vjp`] with
+//! [`check_constraint_derivatives`].
 
 mod ad;
 mod core;
@@ -139,13 +172,16 @@ mod settings;
 mod solver;
 mod trust_region;
 
-pub use ad::{check_derivatives, DerivativeCheck, DerivativePoint};
+pub use ad::{
+    check_constraint_derivatives, check_derivatives, ConstraintPoint, DerivativeCheck,
+    DerivativePoint,
+};
 pub use descent::DescentReport;
 pub use error::CgmresError;
 pub use global::{GlobalOptions, GlobalReport, RunReport};
 pub use lanczos::{LanczosOptions, SecondOrder};
 pub use objective::SweepCount;
-pub use problem::{InputBound, OcpProblem, Real};
+pub use problem::{Barrier, InputBound, OcpProblem, Real};
 pub use settings::{Horizon, Settings, Shooting, MAX_ENTRIES, MAX_K_MAX, MAX_STEPS};
 pub use solver::{Cgmres, NewtonReport, UpdateReport};
 pub use trust_region::{TrustRegionOptions, TrustRegionReport, TrustRegionStop};

@@ -4,7 +4,7 @@
 //! its Hessian.
 //!
 //! - Value: one forward sweep `x_{i+1} = Φ(t_i, x_i, u_i, Δτ)`,
-//!   `J_d = Σ l(t_i, x_i, u_i) Δτ + φ(t_N, x_N)` (a *cost sweep*).
+//!   `J_d = Σ l̃(t_i, x_i, u_i) Δτ + φ(t_N, x_N)` (a *cost sweep*).
 //! - Gradient: `g = ∇_U J_d = Δτ·F(U)`, one forward and one backward (costate) sweep with the
 //!   stage gradients (a *gradient sweep*, the work of one evaluation of F).
 //! - Hessian–vector product by central differences of the exact gradient (two gradient sweeps):
@@ -26,6 +26,10 @@
 //!
 //!   (truncation-dominated above ~5·10⁻⁷, rounding-dominated below), hence `δ = 5·10⁻⁷`: 10⁻⁸
 //!   relative or better on all of them.
+//!
+//! With stage constraints `c ≤ 0` the stage cost is the barrier's `l̃ = l + μΣ_jβ_δ(−c_j)` in
+//! the value and the gradient alike (crate docs, "Constraints"), so `g = Δτ F` is still the
+//! exact gradient and constrained problems are accepted.
 //!
 //! Only for problems without input bounds: with bounds, U carries the dummy inputs `v` and
 //! multipliers `μ` whose rows of F are constraints, not derivatives of J_d, so `Δτ·F` is not a

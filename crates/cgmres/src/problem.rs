@@ -29,6 +29,86 @@ pub struct InputBound {
     pub dummy_weight: f64,
 }
 
+/// Parameters of the relaxed logarithmic barrier.
+///
+/// A constraint `c ≤ 0` enters the stage cost as `μ β_δ(−c)` on the slack `z = −c`, with the
+/// relaxed barrier (Hauser–Saccon; Feller–Ebenbauer, order k = 2)
+///
+/// `β_δ(z) = −ln z` for `z > δ`, `β_δ(z) = ½[((z − 2δ)/δ)² − 1] − ln δ` for `z ≤ δ`:
+///
+/// C² at `z = δ` and finite for every z, so an infeasible start or predicted trajectory has a
+/// finite cost and gradient. The implied multiplier is `ν = d(μβ_δ(−c))/dc = −μβ'_δ(z) ≥ 0`:
+/// `ν = μ/z` (complementarity `νz = μ`) for `z > δ`, `ν = μ(2δ − z)/δ²` for `z ≤ δ`.
+///
+/// The solution is the barrier problem's: interior (`z > 0`) and within O(μ) of the
+/// hard-constrained optimum while every slack stays above δ; a constraint whose multiplier would
+/// exceed `2μ/δ` is violated (its slack goes below 0 inside the quadratic extension), so δ must
+/// be small against `μ/ν` where the constraint is active.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Barrier {
+    /// Weight `μ > 0`.
+    pub weight: f64,
+    /// Relaxation `δ > 0`: the slack below which the logarithm is replaced by the quadratic.
+    pub relaxation: f64,
+}
+
+impl Default for Barrier {
+    /// `μ = 10⁻³`, `δ = 0.05`.
+    fn default() -> Self {
+        Self {
+            weight: 1e-3,
+            relaxation: 0.05,
+        }
+    }
+}
+
+impl Barrier {
+    /// `μ β_δ(−c)`.
+    #[inline]
+    pub fn value(&self, c: f64) -> f64 {
+        self.generic(c)
+    }
+
+    /// `d/dc [μ β_δ(−c)] = −μ β'_δ(z)`, `z = −c`: the multiplier `ν ≥ 0` (`μ/z` for `z > δ`,
+    /// `μ(2δ − z)/δ²` for `z ≤ δ`).
+    #[inline]
+    pub fn derivative(&self, c: f64) -> f64 {
+        let (mu, d) = (self.weight, self.relaxation);
+        let z = -c;
+        if z > d {
+            mu / z
+        } else {
+            mu * (2.0 * d - z) / (d * d)
+        }
+    }
+
+    /// `d²/dc² [μ β_δ(−c)] = μ β''_δ(z)`: `μ/z²` for `z > δ`, `μ/δ²` for `z ≤ δ`.
+    #[inline]
+    pub fn second_derivative(&self, c: f64) -> f64 {
+        let (mu, d) = (self.weight, self.relaxation);
+        let z = -c;
+        if z > d {
+            mu / (z * z)
+        } else {
+            mu / (d * d)
+        }
+    }
+
+    /// `μ β_δ(−c)` over any [`Real`] scalar (the branch is chosen on the real part), e.g. to
+    /// write the effective stage cost `l̃` generically.
+    #[inline]
+    pub fn generic<S: Real>(&self, c: S) -> S {
+        let (mu, d) = (self.weight, self.relaxation);
+        let z = -c;
+        if z.re() > d {
+            -z.ln() * mu
+        } else {
+            let r = (z - 2.0 * d) / d;
+            (r * r - S::from(1.0)) * (0.5 * mu) - S::from(mu * d.ln())
+        }
+    }
+}
+
 /// A finite-horizon discrete-time optimal control problem.
 ///
 /// The user writes the model once, generically over the scalar `S` (`f64` and dual numbers):
@@ -37,6 +117,17 @@ pub struct InputBound {
 /// transition [`step`](OcpProblem::step) (`x_{i+1} = Φ(t_i, x_i, u_i, Δτ)`, default explicit
 /// Euler), minimises the discrete cost `J_d = Σ_i l(t_i, x_i, u_i) Δτ + φ(t_N, x_N)`, and derives
 /// all derivatives exactly by forward-mode AD.
+///
+/// Inequality constraints `c(t, x, u) ≤ 0` per stage ([`constraints`](OcpProblem::constraints))
+/// enter by a relaxed logarithmic barrier ([`Barrier`]) in the stage cost: the solver works with
+/// the effective stage cost `l̃ = l + μ Σ_j β_δ(−c_j(t, x, u))` everywhere (cost, costates,
+/// residual), so the problem stays a smooth unconstrained minimisation of
+/// `J_d = Σ_i l̃(t_i, x_i, u_i) Δτ + φ(t_N, x_N)`: `Δτ F = ∇_U J_d` still holds, and the
+/// cost-based initial solves accept constrained problems. The costate gains
+/// `Δτ Σ_j ν_j (∂c_j/∂x)ᵀ` and `F_i` gains `Σ_j ν_j (∂c_j/∂u)ᵀ` with `ν_j = `
+/// [`Barrier::derivative`]`(c_j) ≥ 0`, the multipliers of the hard-constrained problem (stage
+/// multiplier `ν_j Δτ` in `J_d`); the price is that the solution is the barrier problem's
+/// (within O(μ) of the hard-constrained one; see [`Barrier`]).
 ///
 /// A hand-written derivative path can be supplied by overriding
 /// [`stage_gradient`](OcpProblem::stage_gradient) and
@@ -73,8 +164,40 @@ pub trait OcpProblem {
         Vec::new()
     }
 
-    /// Optional hand-written stage derivatives. Return `false` (the default) to let the solver
-    /// use forward-mode AD.
+    /// Number of inequality constraints per stage (read once, at solver construction).
+    /// Default 0.
+    fn constraint_dim(&self) -> usize {
+        0
+    }
+
+    /// `c(t, x, u)` (length `constraint_dim()`); the stage is feasible where every `c_j ≤ 0`.
+    /// Evaluated at the stages `i = 0..N−1` (not at the terminal state).
+    fn constraints<S: Real>(&self, _t: S, _x: &[S], _u: &[S], _c: &mut [S]) {}
+
+    /// Barrier parameters (read once, at solver construction). Default `Barrier::default()`.
+    fn barrier(&self) -> Barrier {
+        Barrier::default()
+    }
+
+    /// Optional hand-written vector–Jacobian product: ADD `Σ_j w_j ∂c_j/∂x` to `gx` and
+    /// `Σ_j w_j ∂c_j/∂u` to `gu` (`w.len() = constraint_dim()`; the solver passes zeroed
+    /// `gx`, `gu`). Return `false` (default) to let the solver use forward-mode AD; check an
+    /// override with [`check_constraint_derivatives`](crate::check_constraint_derivatives).
+    fn constraint_vjp(
+        &self,
+        _t: f64,
+        _x: &[f64],
+        _u: &[f64],
+        _w: &[f64],
+        _gx: &mut [f64],
+        _gu: &mut [f64],
+    ) -> bool {
+        false
+    }
+
+    /// Optional hand-written stage derivatives of the user's `l` (without the barrier terms,
+    /// which the solver adds). Return `false` (the default) to let the solver use forward-mode
+    /// AD.
     ///
     /// With `s(x, u) = λ_{i+1}ᵀ Φ(t, x, u, Δτ) + l(t, x, u) Δτ` it must write
     /// `grad_x = ∂s/∂x` (this is the costate `λ_i`) and `grad_u = (∂s/∂u) / Δτ`; for `Δτ = 0` the
@@ -104,11 +227,38 @@ pub trait OcpProblem {
 
 #[cfg(test)]
 mod tests {
-    use super::Real;
+    use super::{Barrier, Real};
     use num_dual::{Dual64, DualSVec64};
 
     fn generic_square_plus_sin<S: Real>(x: S) -> S {
         x * x + x.sin() * 2.0 + S::from(1.0)
+    }
+
+    #[test]
+    fn barrier_is_c2_and_its_derivatives_match_ad() {
+        let b = Barrier {
+            weight: 0.3,
+            relaxation: 0.1,
+        };
+        // C² at z = δ (c = −δ): value, first and second derivative continuous.
+        let (lo, hi) = (-0.1 - 1e-12, -0.1 + 1e-12);
+        assert!((b.value(lo) - b.value(hi)).abs() < 1e-10);
+        assert!((b.derivative(lo) - b.derivative(hi)).abs() < 1e-8);
+        assert!((b.second_derivative(lo) - b.second_derivative(hi)).abs() < 1e-6);
+        assert!((b.value(-0.5) + 0.3 * 0.5f64.ln()).abs() < 1e-15);
+        for &c in &[-2.0, -0.5, -0.1000001, -0.05, 0.0, 0.3, 4.0] {
+            let d = b.generic(Dual64::from(c).derivative());
+            assert!((d.re - b.value(c)).abs() < 1e-14, "value at {c}");
+            assert!((d.eps - b.derivative(c)).abs() < 1e-12, "derivative at {c}");
+            assert!(b.derivative(c) > 0.0 && b.value(c).is_finite());
+            let h = 1e-6;
+            let fd = (b.derivative(c + h) - b.derivative(c - h)) / (2.0 * h);
+            let s = b.second_derivative(c);
+            assert!(
+                (fd - s).abs() < 1e-5 * s.max(1.0),
+                "second derivative at {c}: {fd} {s}"
+            );
+        }
     }
 
     #[test]

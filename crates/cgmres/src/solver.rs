@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 use crate::core::Core;
 use crate::error::CgmresError;
 use crate::gmres::{norm, Gmres};
-use crate::problem::{InputBound, OcpProblem};
+use crate::problem::{Barrier, InputBound, OcpProblem};
 use crate::settings::{Settings, Shooting};
 
 /// What one [`Cgmres::update`] did.
@@ -128,6 +128,19 @@ impl<P: OcpProblem> Cgmres<P> {
                 return Err(CgmresError::InvalidBound {
                     index: b.index,
                     reason,
+                });
+            }
+        }
+        let barrier = problem.barrier();
+        for (name, value) in [
+            ("barrier.weight", barrier.weight),
+            ("barrier.relaxation", barrier.relaxation),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(CgmresError::InvalidSetting {
+                    name,
+                    value,
+                    reason: "the barrier parameters must be finite and positive",
                 });
             }
         }
@@ -713,8 +726,9 @@ impl<P: OcpProblem> Cgmres<P> {
         Ok(&self.f0)
     }
 
-    /// Discrete cost `J_d = Σ l(t_i, x_i, u_i) Δτ + φ(t_N, x_N)` of the current U from `(t, x)`
-    /// (without dummy-input penalties). Does not allocate.
+    /// Discrete cost `J_d = Σ l̃(t_i, x_i, u_i) Δτ + φ(t_N, x_N)` of the current U from `(t, x)`,
+    /// with the barrier terms of the constraints in `l̃ = l + μ Σ_j β_δ(−c_j)` (without
+    /// dummy-input penalties). Does not allocate.
     pub fn discrete_cost(&mut self, t: f64, x: &[f64]) -> Result<f64, CgmresError> {
         self.check_state(t, x)?;
         let j = self.core.discrete_cost(&self.u, x, t, &mut self.xs_w);
@@ -786,8 +800,8 @@ impl<P: OcpProblem> Cgmres<P> {
     }
 
     /// The problem, mutably: for time-varying parameters the model reads (e.g. a predicted
-    /// disturbance), set between updates. Dimensions and input bounds must not change (they were
-    /// read at construction).
+    /// disturbance), set between updates. Dimensions, input bounds, the constraint dimension and
+    /// the barrier must not change (they were read at construction).
     pub fn problem_mut(&mut self) -> &mut P {
         &mut self.core.p
     }
@@ -800,6 +814,73 @@ impl<P: OcpProblem> Cgmres<P> {
     /// The input bounds in use.
     pub fn input_bounds(&self) -> &[InputBound] {
         &self.core.bounds
+    }
+
+    /// Number of stage constraints `n_c` (read at construction).
+    pub fn constraint_dim(&self) -> usize {
+        self.core.cons.nc
+    }
+
+    /// The barrier parameters in use (read at construction).
+    pub fn barrier(&self) -> Barrier {
+        self.core.cons.barrier
+    }
+
+    /// The constraint values `c_j(t_i, x_i, u_i)` at every stage `i = 0..N−1` of the trajectory
+    /// predicted from `(t, x)` with the current U, written to `out` (resized to `N·n_c`,
+    /// stage-major): the states are those F sees (single shooting: a forward sweep from `x`;
+    /// multiple shooting: `x` and the stored state unknowns). A constraint is violated where
+    /// `c_j > 0`; its multiplier is `ν_j = barrier().derivative(c_j)` (stage multiplier `ν_j Δτ`
+    /// of the hard-constrained `J_d`), with `ν_j·(−c_j) = μ` where the slack `−c_j > δ`.
+    /// Allocates only if `out` is too short.
+    pub fn constraint_values(
+        &mut self,
+        t: f64,
+        x: &[f64],
+        out: &mut Vec<f64>,
+    ) -> Result<(), CgmresError> {
+        self.check_state(t, x)?;
+        let (nx, nu, nz, n, nc) = (
+            self.core.nx,
+            self.core.nu,
+            self.core.nz,
+            self.core.n,
+            self.core.cons.nc,
+        );
+        out.resize(n * nc, 0.0);
+        let dt = self.core.horizon(t) / n as f64;
+        let xs = &mut self.xs_w;
+        xs[..nx].copy_from_slice(x);
+        if self.core.settings.shooting == Shooting::Multiple {
+            xs[nx..].copy_from_slice(&self.xs_ms);
+        } else {
+            for i in 0..n {
+                let (done, rest) = xs.split_at_mut((i + 1) * nx);
+                let ui = &self.u[i * nz..i * nz + nu];
+                let ti = t + i as f64 * dt;
+                self.core
+                    .p
+                    .step(ti, &done[i * nx..], ui, dt, &mut rest[..nx]);
+            }
+        }
+        if nc > 0 {
+            for i in 0..n {
+                let ti = t + i as f64 * dt;
+                self.core.p.constraints(
+                    ti,
+                    &xs[i * nx..(i + 1) * nx],
+                    &self.u[i * nz..i * nz + nu],
+                    &mut out[i * nc..(i + 1) * nc],
+                );
+            }
+        }
+        if all_finite(out) {
+            Ok(())
+        } else {
+            Err(CgmresError::NonFiniteModel {
+                what: "constraint values c(t, x, u)",
+            })
+        }
     }
 
     /// Unknowns per stage `n_z = n_u + 2 n_b`.
