@@ -44,7 +44,8 @@
 //! ~600 with the defaults). The report counts the sweeps. Measured (`examples/global_solve.rs`,
 //! per start, gradient sweeps): a continuation run with K = 4 costs 1.1–3× a direct run
 //! (cart-pole T = 2 s: 250 vs 100; T = 3 s: 6000 vs 5300; pendulum T = 3 s: 280 vs 85).
-//! Bounded problems: not available ([`CgmresError::NotAGradient`]).
+//! Problems with input bounds: not available ([`CgmresError::NotAGradient`]); problems with
+//! stage constraints (the barrier, crate docs "Constraints") are: J_d is then the barrier cost.
 
 use std::time::{Duration, Instant};
 

@@ -35,7 +35,8 @@
 //! Cost: `2·(iterations + 1)` gradient sweeps, plus `O(m² dim U)` for the reorthogonalisation
 //! (measured: 237 steps on a 2000-dimensional operator with uniformly spread eigenvalues, 150 ms
 //! without the products; with a dense `SymmetricEigen` of `T_m` every 10th step it was 245 ms).
-//! Bounded problems: not available ([`CgmresError::NotAGradient`]).
+//! Problems with input bounds: not available ([`CgmresError::NotAGradient`]); problems with
+//! stage constraints (the barrier, crate docs "Constraints") are: J_d is then the barrier cost.
 
 use crate::error::CgmresError;
 use crate::gmres::norm;

@@ -52,6 +52,49 @@
 //! `c_j` along the predicted trajectory (active constraints, multipliers). Constraints and the
 //! input bounds may coexist (the dummy-input rows are unchanged).
 //!
+//! Solving: with a small δ the quadratic extension is stiff (curvature `μ/δ²`), and Newton on
+//! `F = 0` ([`Cgmres::solve_to_convergence`]) from far away can stall; minimise J_d with the
+//! trust region instead, or follow the barrier path (solve for a larger μ, warm-start the next,
+//! `μ ← μ/10`), as the tests do. The forward-difference step `fd_step` must stay well below the
+//! smallest active slack (`≈ μΔτ/y` for a stage multiplier y of J_d). The real-time
+//! continuation needs a sampling period short enough for the barrier solution's changes when
+//! constraints become active (tests: 1 ms where 10 ms gave `‖F‖ ≈ 0.06`).
+//!
+//! ```
+//! use cgmres::{Barrier, Cgmres, Horizon, OcpProblem, Real, Settings};
+//!
+//! /// `ẋ = u` from `x_0 = 1` to 0, with the input limit `u ≥ −0.5`, i.e. `c = −u − 0.5 ≤ 0`.
+//! struct Limited;
+//! impl OcpProblem for Limited {
+//!     fn state_dim(&self) -> usize { 1 }
+//!     fn input_dim(&self) -> usize { 1 }
+//!     fn dynamics<S: Real>(&self, _t: S, _x: &[S], u: &[S], dx: &mut [S]) { dx[0] = u[0]; }
+//!     fn stage_cost<S: Real>(&self, _t: S, x: &[S], u: &[S]) -> S {
+//!         x[0] * x[0] + u[0] * u[0] * 0.1
+//!     }
+//!     fn terminal_cost<S: Real>(&self, _t: S, x: &[S]) -> S { x[0] * x[0] }
+//!     fn constraint_dim(&self) -> usize { 1 }
+//!     fn constraints<S: Real>(&self, _t: S, _x: &[S], u: &[S], c: &mut [S]) {
+//!         c[0] = -u[0] - 0.5;
+//!     }
+//!     fn barrier(&self) -> Barrier { Barrier { weight: 1e-3, relaxation: 1e-4 } }
+//! }
+//!
+//! # fn main() -> Result<(), cgmres::CgmresError> {
+//! let settings = Settings { horizon: Horizon::Fixed(1.0), n_steps: 10, ..Settings::default() };
+//! let mut solver = Cgmres::new(Limited, settings)?;
+//! // J_d is the barrier cost, so the trust region minimises it and certifies the minimum.
+//! let report = solver.minimise_trust_region(0.0, &[1.0], 1e-10, &Default::default())?;
+//! assert!(report.second_order.is_some_and(|s| s.is_minimum));
+//! let mut c = Vec::new();
+//! solver.constraint_values(0.0, &[1.0], &mut c)?; // N·n_c values
+//! let barrier = solver.barrier();
+//! assert!(c.iter().all(|&c| c < 0.0)); // interior
+//! assert!(-c[0] < 1e-2 && barrier.derivative(c[0]) > 0.1); // active at the start: ν ≫ μ
+//! # Ok(())
+//! # }
+//! ```
+//!
 //! # Globalised initial solve (problems without input bounds)
 //! Newton on `F = 0` ([`Cgmres::solve_to_convergence`]) converges to any stationary point of
 //! J_d, saddles included (reported for the pvfc application's OCP: a saddle with cost 0.399

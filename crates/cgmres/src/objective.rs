@@ -101,7 +101,8 @@ pub(crate) struct Objective<'a, P> {
 }
 
 impl<'a, P: OcpProblem> Objective<'a, P> {
-    /// Errors: [`CgmresError::NotAGradient`] for bounded problems and for `T(t) = 0`.
+    /// Errors: [`CgmresError::NotAGradient`] for problems with input bounds (stage constraints
+    /// are fine: the barrier is part of J_d) and for `T(t) = 0`.
     pub(crate) fn new(
         core: &'a mut Core<P>,
         t: f64,

@@ -35,8 +35,9 @@
 //! Cost per iteration: `2·(CG steps)` gradient sweeps for the products, one cost sweep for the
 //! ratio, one gradient sweep at an accepted (or noise-regime) trial point. Plus a certificate,
 //! `2·(Lanczos steps + 1)` gradient sweeps, at every point with `‖F‖ < tol`, and two cost sweeps
-//! per trial of an escape step. Every loop is bounded. Bounded problems: not available
-//! ([`CgmresError::NotAGradient`]).
+//! per trial of an escape step. Every loop is bounded. Problems with input bounds: not available
+//! ([`CgmresError::NotAGradient`]); problems with stage constraints (the barrier, crate docs
+//! "Constraints") are.
 //!
 //! Measured weakness: in a long curved valley of an ill-conditioned J_d (unbounded cart-pole
 //! swing-up, T = 3 s, `λ_max/λ_min ≈ 4·10⁶`) boundary steps alternate with short corrections,

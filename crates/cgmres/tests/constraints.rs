@@ -607,9 +607,9 @@ fn global_machinery_accepts_constrained_problems() {
         .map(|&c| s.barrier().derivative(c))
         .fold(0.0, f64::max);
     assert!(nu_max > 1.0, "some constraint is active: max ν = {nu_max}");
-    // The same minimum by the trust region and by L-BFGS from zero.
+    // The same minimum by the trust region from zero.
     let u_best = s.solution().to_vec();
-    s.set_solution(&vec![0.0; N]).unwrap();
+    s.set_solution(&[0.0; N]).unwrap();
     let tr = s
         .minimise_trust_region(0.0, &X0, 1e-9, &Default::default())
         .unwrap();
@@ -683,7 +683,46 @@ fn invalid_barrier_is_refused() {
 // ---------------------------------------------------------------------------------------------
 
 #[test]
+fn zero_horizon_initialisation_includes_the_barrier() {
+    // T(t_0) = 0 from x_0 = (0, 1): λ = ∂φ/∂x = (−1, 1), ∂H/∂u = 0.01u + 1, so the unconstrained
+    // block would be u = −100; the torque limit −10 holds it at u = −10 + z with the barrier
+    // stationarity 0.01u + 1 − ν = 0, ν = μ/z.
+    let (mu, delta) = (1e-3, 1e-5);
+    let st = Settings {
+        horizon: Horizon::Growing {
+            t_final: 1.0,
+            alpha: 1.0,
+        },
+        n_steps: 10,
+        ..Settings::default()
+    };
+    let x0 = [0.0, 1.0];
+    let mut s = Cgmres::new(pendulum(mu, delta, 1), st).unwrap();
+    s.initialise(0.0, &x0, None).unwrap();
+    let u = s.optimal_input()[0];
+    let mut c = Vec::new();
+    s.constraint_values(0.0, &x0, &mut c).unwrap();
+    let b = s.barrier();
+    let nu: Vec<f64> = c[..3].iter().map(|&c| b.derivative(c)).collect();
+    let z = u + TAU_MAX;
+    eprintln!("zero horizon: u = {u}, slack {z:e}, ν = {nu:?}");
+    assert!(z > delta && z < 1e-2, "u = {u}");
+    assert!((nu[1] - mu / z).abs() < 1e-12 * nu[1]);
+    // ∂c/∂u = (1, −1, ω = 1).
+    let stat = 0.01 * u + 1.0 + nu[0] - nu[1] + nu[2];
+    assert!(stat.abs() < 1e-9, "stationarity: {stat:e}");
+    let f = s.evaluate_residual(0.0, &x0).unwrap();
+    assert!(f.iter().all(|v| v.abs() < 1e-9), "F at T = 0: {f:?}");
+}
+
+#[test]
 fn closed_loop_keeps_the_residual_small_and_the_input_within_the_limit() {
+    for shooting in [cgmres::Shooting::Single, cgmres::Shooting::Multiple] {
+        closed_loop(shooting);
+    }
+}
+
+fn closed_loop(shooting: cgmres::Shooting) {
     let b = Barrier {
         weight: 1e-2,
         relaxation: 1e-3,
@@ -693,6 +732,7 @@ fn closed_loop_keeps_the_residual_small_and_the_input_within_the_limit() {
     let dts = 1e-3;
     let st = Settings {
         sampling_period: dts,
+        shooting,
         ..settings(N, T, 1e-6)
     };
     let p = DoubleIntegrator {
@@ -722,7 +762,7 @@ fn closed_loop_keeps_the_residual_small_and_the_input_within_the_limit() {
         x = [x[0] + dx[0] * dts, x[1] + dx[1] * dts];
         vmin = vmin.min(x[1]);
     }
-    eprintln!("closed loop: max ‖F‖ = {fmax:e}, max |u| = {umax}, min v = {vmin}, x(2) = {x:?}");
+    eprintln!("{shooting:?} closed loop: max ‖F‖ = {fmax:e}, max |u| = {umax}, min v = {vmin}, x(2) = {x:?}");
     assert!(fmax < 1e-3, "max ‖F‖ = {fmax:e}");
     assert!(umax <= U_MAX + b.relaxation, "max |u| = {umax}");
     assert!(

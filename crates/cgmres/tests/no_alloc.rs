@@ -8,8 +8,83 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use cgmres::{Cgmres, Shooting};
+use cgmres::{Barrier, Cgmres, InputBound, OcpProblem, Real, Shooting};
 use common::cartpole::{settings, CartPole, CartPoleHand};
+
+/// The cart-pole (AD, or hand-written stage derivatives) with stage constraints `|y| ≤ 0.5`,
+/// `u ≤ 10` and `θ̇ u ≤ 40` by the barrier; AD or hand-written vector–Jacobian product.
+#[derive(Clone, Copy)]
+struct Constrained<P> {
+    p: P,
+    hand_vjp: bool,
+}
+
+impl<P: OcpProblem> OcpProblem for Constrained<P> {
+    fn state_dim(&self) -> usize {
+        4
+    }
+    fn input_dim(&self) -> usize {
+        1
+    }
+    fn dynamics<S: Real>(&self, t: S, x: &[S], u: &[S], dx: &mut [S]) {
+        self.p.dynamics(t, x, u, dx)
+    }
+    fn stage_cost<S: Real>(&self, t: S, x: &[S], u: &[S]) -> S {
+        self.p.stage_cost(t, x, u)
+    }
+    fn terminal_cost<S: Real>(&self, t: S, x: &[S]) -> S {
+        self.p.terminal_cost(t, x)
+    }
+    fn input_bounds(&self) -> Vec<InputBound> {
+        self.p.input_bounds()
+    }
+    fn stage_gradient(
+        &self,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        dt: f64,
+        l: &[f64],
+        gx: &mut [f64],
+        gu: &mut [f64],
+    ) -> bool {
+        self.p.stage_gradient(t, x, u, dt, l, gx, gu)
+    }
+    fn terminal_gradient(&self, t: f64, x: &[f64], g: &mut [f64]) -> bool {
+        self.p.terminal_gradient(t, x, g)
+    }
+    fn constraint_dim(&self) -> usize {
+        4
+    }
+    fn constraints<S: Real>(&self, _t: S, x: &[S], u: &[S], c: &mut [S]) {
+        c[0] = x[0] - 0.5;
+        c[1] = -x[0] - 0.5;
+        c[2] = u[0] - 10.0;
+        c[3] = x[3] * u[0] - 40.0;
+    }
+    fn barrier(&self) -> Barrier {
+        Barrier {
+            weight: 1e-2,
+            relaxation: 1e-2,
+        }
+    }
+    fn constraint_vjp(
+        &self,
+        _t: f64,
+        x: &[f64],
+        u: &[f64],
+        w: &[f64],
+        gx: &mut [f64],
+        gu: &mut [f64],
+    ) -> bool {
+        if self.hand_vjp {
+            gx[0] += w[0] - w[1];
+            gx[3] += w[3] * u[0];
+            gu[0] += w[2] + w[3] * x[3];
+        }
+        self.hand_vjp
+    }
+}
 
 struct Counting;
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
@@ -82,12 +157,55 @@ fn update_does_not_allocate() {
             n, 0,
             "{shooting:?}/AD: expected 0 allocations in 300 updates, got {n}"
         );
-        let mut h = Cgmres::new(CartPoleHand, st).unwrap();
+        let mut h = Cgmres::new(CartPoleHand, st.clone()).unwrap();
         h.initialise(0.0, &[0.0; 4], None).unwrap();
         let n = count_updates(&mut h);
         assert_eq!(
             n, 0,
             "{shooting:?}/hand: expected 0 allocations in 300 updates, got {n}"
+        );
+        // With stage constraints (barrier terms, AD and hand-written vjp).
+        let mut ca = Cgmres::new(
+            Constrained {
+                p: CartPole,
+                hand_vjp: false,
+            },
+            st.clone(),
+        )
+        .unwrap();
+        ca.initialise(0.0, &[0.0; 4], None).unwrap();
+        let n = count_updates(&mut ca);
+        assert_eq!(
+            n, 0,
+            "{shooting:?}/constrained AD: expected 0 allocations in 300 updates, got {n}"
+        );
+        let mut ch = Cgmres::new(
+            Constrained {
+                p: CartPoleHand,
+                hand_vjp: true,
+            },
+            st,
+        )
+        .unwrap();
+        ch.initialise(0.0, &[0.0; 4], None).unwrap();
+        let n = count_updates(&mut ch);
+        assert_eq!(
+            n, 0,
+            "{shooting:?}/constrained hand: expected 0 allocations in 300 updates, got {n}"
+        );
+        // constraint_values allocates only to grow its output.
+        let mut out = Vec::with_capacity(ca.constraint_dim() * ca.settings().n_steps);
+        let before = ALLOCS.load(Ordering::SeqCst);
+        COUNTING.with(|c| c.set(true));
+        let ok = ca
+            .constraint_values(0.3, &[0.0, 0.4, 0.0, 0.0], &mut out)
+            .is_ok();
+        COUNTING.with(|c| c.set(false));
+        assert!(ok && out.len() == 4 * ca.settings().n_steps);
+        assert_eq!(
+            ALLOCS.load(Ordering::SeqCst) - before,
+            0,
+            "constraint_values"
         );
     }
 }
