@@ -2,11 +2,13 @@
 //! sweep and the residual `F(U, x, t)` (crate docs, "Method").
 //!
 //! Every stage is evaluated with the effective stage cost `l̃ = l + μ Σ_j β_δ(−c_j)` (crate
-//! docs, "Constraints"): [`Constraints::add_stage`] adds its barrier terms to what the user's
-//! (or AD's) `stage_gradient` returned, [`Constraints::cost`] to the stage cost.
+//! docs, "Constraints"): [`Constraints::add_stage`](crate::constraint::Constraints::add_stage)
+//! adds its barrier terms to what the user's (or AD's) `stage_gradient` returned,
+//! [`Constraints::cost`](crate::constraint::Constraints::cost) to the stage cost.
 
-use crate::ad::{constraint_vjp, stage_gradient, terminal_gradient, AdScratch};
-use crate::problem::{Barrier, InputBound, OcpProblem};
+use crate::ad::{stage_gradient, terminal_gradient, AdScratch};
+use crate::constraint::Constraints;
+use crate::problem::{InputBound, OcpProblem};
 use crate::settings::Settings;
 
 /// The problem with its dimensions, bounds and AD scratch: everything an evaluation of F needs.
@@ -26,76 +28,6 @@ pub(crate) struct Core<P> {
     pub t0: f64,
     gx: Vec<f64>,
     xtmp: Vec<f64>,
-}
-
-/// The stage constraints `c(t, x, u) ≤ 0` with their relaxed barrier: dimension, parameters and
-/// scratch (allocated once).
-#[derive(Clone, Debug)]
-pub(crate) struct Constraints {
-    /// `n_c`.
-    pub nc: usize,
-    pub barrier: Barrier,
-    /// `c(t, x, u)`, then the multipliers `ν_j = d[μβ_δ(−c_j)]/dc_j`.
-    c: Vec<f64>,
-    gx: Vec<f64>,
-    gu: Vec<f64>,
-}
-
-impl Constraints {
-    fn new(nc: usize, barrier: Barrier, nx: usize, nu: usize) -> Self {
-        Self {
-            nc,
-            barrier,
-            c: vec![0.0; nc],
-            gx: vec![0.0; nx],
-            gu: vec![0.0; nu],
-        }
-    }
-
-    /// Barrier part of the stage cost, `μ Σ_j β_δ(−c_j(t, x, u))` (0 without constraints).
-    #[inline]
-    pub(crate) fn cost<P: OcpProblem>(&mut self, p: &P, t: f64, x: &[f64], u: &[f64]) -> f64 {
-        if self.nc == 0 {
-            return 0.0;
-        }
-        p.constraints(t, x, u, &mut self.c);
-        self.c.iter().map(|&c| self.barrier.value(c)).sum()
-    }
-
-    /// Adds the barrier terms of one stage to its gradients: with `ν_j = `
-    /// [`Barrier::derivative`]`(c_j)`, `gx += Δτ Σ_j ν_j (∂c_j/∂x)ᵀ` (the costate) and
-    /// `gu += Σ_j ν_j (∂c_j/∂u)ᵀ` (the residual `F_i`, already divided by Δτ). At `Δτ = 0` only
-    /// the `u` part.
-    #[allow(clippy::too_many_arguments)]
-    #[inline]
-    pub(crate) fn add_stage<P: OcpProblem>(
-        &mut self,
-        p: &P,
-        ad: &mut AdScratch,
-        t: f64,
-        x: &[f64],
-        u: &[f64],
-        dt: f64,
-        gx: &mut [f64],
-        gu: &mut [f64],
-    ) {
-        if self.nc == 0 {
-            return;
-        }
-        p.constraints(t, x, u, &mut self.c);
-        for c in self.c.iter_mut() {
-            *c = self.barrier.derivative(*c);
-        }
-        constraint_vjp(p, ad, t, x, u, &self.c, &mut self.gx, &mut self.gu);
-        if dt != 0.0 {
-            for (g, &a) in gx.iter_mut().zip(&self.gx) {
-                *g += dt * a;
-            }
-        }
-        for (g, &a) in gu.iter_mut().zip(&self.gu) {
-            *g += a;
-        }
-    }
 }
 
 /// Adds the dummy-input terms to one stage's residual block `f` at the block `z = [u; v; μ]`:
@@ -147,7 +79,7 @@ impl<P: OcpProblem> Core<P> {
     /// `x_0 = x0`, `x_{i+1} = Φ(t_i, x_i, u_i, Δτ) − o^x_i`;
     /// `λ_N = ∂φ/∂x(x_N)ᵀ − o^λ_N`, `λ_i = ∂s_i/∂x − o^λ_i` (`i ≥ 1`);
     /// `F_i = (∂s_i/∂u)/Δτ` + dummy-input terms, with `s_i = λ_{i+1}ᵀΦ + l̃ Δτ` (the barrier
-    /// terms by [`Constraints::add_stage`]).
+    /// terms by [`Constraints::add_stage`](crate::constraint::Constraints::add_stage)).
     ///
     /// `xs`, `ls` hold `(N+1)·n_x` values, `f` holds `N·n_z`; `off = (o^x_0..o^x_{N−1},
     /// o^λ_1..o^λ_N)`, each `N·n_x`.

@@ -20,7 +20,7 @@
 //! - Bounds `u_min ≤ u_j ≤ u_max` by Ohtsuka's dummy input: `(u − u_min)(u − u_max) + v² = 0`,
 //!   penalty `−r_v v` in `l`, multiplier `μ`; per stage the unknowns are `[u; v; μ]`.
 //! - Constraints `c(t, x, u) ≤ 0` ([`OcpProblem::constraints`]) by a relaxed logarithmic
-//!   barrier in the stage cost (module "Constraints" below).
+//!   barrier in the stage cost (section "Constraints" below).
 //! - [`Shooting::Multiple`]: the states and costates are unknowns too, their residuals decay as
 //!   `e^{−ζt}`, and the linear system is condensed so GMRES still runs in the space of U.
 //!
@@ -203,6 +203,7 @@
 //! [`check_constraint_derivatives`].
 
 mod ad;
+mod constraint;
 mod core;
 mod descent;
 mod error;

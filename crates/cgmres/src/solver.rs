@@ -99,6 +99,10 @@ impl<P: OcpProblem> Cgmres<P> {
     /// Validates the problem and the settings, allocates every buffer and sets the initial
     /// guess `u = 0` (bounded components moved strictly inside their bounds, `v` from the
     /// constraint, `μ = r_v/(2v) > 0`). Call [`initialise`](Cgmres::initialise) next.
+    ///
+    /// Reads the input bounds, the constraint dimension and the [`Barrier`] once; a barrier
+    /// weight or relaxation that is not finite and positive is refused with
+    /// [`CgmresError::InvalidSetting`] (`barrier.weight`, `barrier.relaxation`).
     pub fn new(problem: P, settings: Settings) -> Result<Self, CgmresError> {
         settings.validate()?;
         let nx = problem.state_dim();
