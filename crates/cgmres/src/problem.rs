@@ -53,7 +53,8 @@ pub struct Barrier {
 }
 
 impl Default for Barrier {
-    /// `μ = 10⁻³`, `δ = 0.05`.
+    /// `μ = 10⁻³`, `δ = 0.05`: soft — a constraint whose multiplier would exceed
+    /// `2μ/δ = 0.04` is pushed past its bound; choose μ and δ for the problem's scale.
     fn default() -> Self {
         Self {
             weight: 1e-3,
