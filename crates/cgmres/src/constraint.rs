@@ -40,6 +40,8 @@ pub(crate) struct Constraints {
     pub barrier: Barrier,
     /// `c(t, x, u)`, then the multipliers `ν_j = d[μβ_δ(−c_j)]/dc_j`.
     c: Vec<f64>,
+    /// The centre `c⁰` of a recentred barrier ([`OcpProblem::constraint_centre`]).
+    c0: Vec<f64>,
     gx: Vec<f64>,
     gu: Vec<f64>,
 }
@@ -50,6 +52,7 @@ impl Constraints {
             nc,
             barrier,
             c: vec![0.0; nc],
+            c0: vec![0.0; nc],
             gx: vec![0.0; nx],
             gu: vec![0.0; nu],
         }
@@ -62,7 +65,16 @@ impl Constraints {
             return 0.0;
         }
         p.constraints(t, x, u, &mut self.c);
-        self.c.iter().map(|&c| self.barrier.value(c)).sum()
+        let b = self.barrier;
+        if p.constraint_centre(&mut self.c0) {
+            self.c
+                .iter()
+                .zip(&self.c0)
+                .map(|(&c, &c0)| b.value(c) - b.value(c0) - b.derivative(c0) * (c - c0))
+                .sum()
+        } else {
+            self.c.iter().map(|&c| b.value(c)).sum()
+        }
     }
 
     /// Adds the barrier terms of one stage to its gradients: with `ν_j = `
@@ -88,6 +100,11 @@ impl Constraints {
         p.constraints(t, x, u, &mut self.c);
         for c in self.c.iter_mut() {
             *c = self.barrier.derivative(*c);
+        }
+        if p.constraint_centre(&mut self.c0) {
+            for (c, &c0) in self.c.iter_mut().zip(&self.c0) {
+                *c -= self.barrier.derivative(c0);
+            }
         }
         constraint_vjp(p, ad, t, x, u, &self.c, &mut self.gx, &mut self.gu);
         if dt != 0.0 {

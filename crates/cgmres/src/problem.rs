@@ -180,6 +180,17 @@ pub trait OcpProblem {
         Barrier::default()
     }
 
+    /// Optional centre of the barrier: write the constraint values `c⁰` (length
+    /// `constraint_dim()`) at the point the closed loop is to rest at (e.g. the goal, or the
+    /// current configuration for a position limit) and return `true`. The barrier is then
+    /// gradient-recentred (Wills–Heath; Feller–Ebenbauer): each term becomes
+    /// `μβ(−c) − μβ(−c⁰) − ν⁰(c − c⁰)`, `ν⁰ = `[`Barrier::derivative`]`(c⁰)`, which is ≥ 0, zero
+    /// with zero gradient at `c = c⁰`, so the barrier no longer moves the optimum at rest there.
+    /// Read at every evaluation (it may change between updates). Default `false`: no recentring.
+    fn constraint_centre(&self, _c0: &mut [f64]) -> bool {
+        false
+    }
+
     /// Optional hand-written vector–Jacobian product: ADD `Σ_j w_j ∂c_j/∂x` to `gx` and
     /// `Σ_j w_j ∂c_j/∂u` to `gu` (`w.len() = constraint_dim()`; the solver passes zeroed
     /// `gx`, `gu`). Return `false` (default) to let the solver use forward-mode AD; check an

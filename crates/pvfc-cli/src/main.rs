@@ -608,6 +608,7 @@ fn robot_show(model: &str, q: Option<Vec<f64>>, dq: Option<Vec<f64>>) -> Result<
         source: model.to_string(),
         tool: None,
         gravity: None,
+        limits: None,
     }
     .build()
     .with_context(|| format!("model `{model}`"))?;

@@ -98,6 +98,10 @@ pub struct Command {
     pub residual: Option<f64>,
     /// Wall time of the update (µs), when measured.
     pub update_us: Option<f64>,
+    /// Ask the servo to clip the torque law's output at the arm's effort limits (a CLF
+    /// fallback, or a law that does not plan within the limits): the commanded torque then
+    /// stays within them. A receding-horizon command within the limits leaves it `false`.
+    pub saturate: bool,
 }
 
 impl Command {
@@ -111,6 +115,7 @@ impl Command {
             u_e: Vector6::zeros(),
             residual: None,
             update_us: None,
+            saturate: true,
         }
     }
 }

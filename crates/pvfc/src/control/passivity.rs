@@ -112,6 +112,8 @@ impl Controller for PassivityController {
             u_e,
             residual: None,
             update_us: None,
+            // The law knows no limits: with limits, the servo saturates it (model §12).
+            saturate: true,
         })
     }
 }

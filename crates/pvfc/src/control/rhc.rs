@@ -25,8 +25,11 @@ use crate::error::{check_positive, Error};
 use crate::error_system::CostWeights;
 use crate::histogram::LogHistogram;
 use crate::lie::{error_vector, Pose};
-use crate::ocp::{horizon_solver, Derivatives, HorizonSolver, Layout, PhysicalState};
-use crate::robot::{Arm, Manipulator};
+use crate::ocp::{
+    horizon_solver, ConstraintSettings, Derivatives, HorizonSolver, Layout, OcpLimits,
+    PhysicalState,
+};
+use crate::robot::{Arm, JointLimits, Manipulator};
 use cgmres::{CgmresError, Horizon, Settings, Shooting};
 use nalgebra::{DVector, Vector6};
 
@@ -117,6 +120,9 @@ pub struct RhcSettings {
     /// The initial solve (cold start and re-initialisations).
     #[serde(default)]
     pub initial_solve: InitialSolveSettings,
+    /// How the arm's limits are kept (model §12; only when the arm has limits).
+    #[serde(default)]
+    pub constraints: ConstraintSettings,
 }
 
 fn default_residual_limit() -> f64 {
@@ -141,6 +147,7 @@ impl Default for RhcSettings {
             residual_limit: default_residual_limit(),
             deadline: Deadline::default(),
             initial_solve: InitialSolveSettings::default(),
+            constraints: ConstraintSettings::default(),
         }
     }
 }
@@ -206,6 +213,7 @@ impl RhcSettings {
         }
         check_positive("rhc.prediction_window", self.prediction_window)?;
         check_positive("rhc.residual_limit", self.residual_limit)?;
+        self.constraints.validate()?;
         self.initial_solve.validate()
     }
 
@@ -287,6 +295,15 @@ pub struct RhcController {
     prediction_window: Option<(f64, f64)>,
     predictions: Vec<Prediction>,
     target_estimator: Option<TargetVelocityEstimator>,
+    /// The horizon step Δτ (the hold's time constant with limits).
+    step: f64,
+    /// With limits: the input that holds the reference in force (`u_ξ = 0`, the applied `u_c`,
+    /// the CLF law's `u_e`), the start of restarts and re-initialisations (the CLF law would
+    /// ask for the torque the limits forbid).
+    hold: Option<Vec<f64>>,
+    /// The arm's limits, and whether any joint has a torque limit.
+    limits: Vec<JointLimits>,
+    torque_limited: bool,
 }
 
 impl RhcController {
@@ -319,13 +336,51 @@ impl RhcController {
         period: f64,
         derivatives: Derivatives,
     ) -> Result<Self, Error> {
+        Self::build(arm, g_d, weights, settings, period, derivatives, &[])
+    }
+
+    /// [`RhcController::new`] keeping the arm's limits (model §12, [`crate::ocp::limits`]):
+    /// the OCP bounds the predicted torque, joint speed and position (unless
+    /// `settings.constraints.enabled` is false), `u_c` is held with the OCP's rate (see
+    /// [`UcHold`]), and a CLF fallback is saturated at the limits and starts from the `u_c` in
+    /// force. Without any limit this is [`RhcController::new`].
+    pub fn with_limits(
+        arm: &Arm,
+        g_d: &Pose<f64>,
+        weights: &CostWeights,
+        settings: &RhcSettings,
+        period: f64,
+        limits: &[JointLimits],
+    ) -> Result<Self, Error> {
+        Self::build(
+            arm,
+            g_d,
+            weights,
+            settings,
+            period,
+            Derivatives::HandWritten,
+            limits,
+        )
+    }
+
+    fn build(
+        arm: &Arm,
+        g_d: &Pose<f64>,
+        weights: &CostWeights,
+        settings: &RhcSettings,
+        period: f64,
+        derivatives: Derivatives,
+        limits: &[JointLimits],
+    ) -> Result<Self, Error> {
         let n = arm.dof();
+        let step = settings.horizon / settings.steps as f64;
         let solver = horizon_solver(
             arm,
             g_d,
             weights,
             settings.solver_settings(period),
             derivatives,
+            OcpLimits::new(limits, &settings.constraints, step),
         )?;
         Ok(Self {
             layout: solver.layout(),
@@ -349,6 +404,10 @@ impl RhcController {
             target_estimator: settings
                 .predict_target
                 .then(|| TargetVelocityEstimator::new(settings.prediction_window)),
+            step,
+            hold: None,
+            limits: limits.to_vec(),
+            torque_limited: limits.iter().any(|l| l.effort.is_some()),
         })
     }
 
@@ -400,12 +459,24 @@ impl RhcController {
             });
         }
         let dq_d = reference_velocity(&self.arm, &s.q, &self.g_d, &s.u_c_applied)?;
-        Ok(self.layout.pack(&PhysicalState {
+        let mut x = self.layout.pack(&PhysicalState {
             q: s.q.clone(),
             xi: &s.dq - dq_d,
             g_ec: s.g_ec,
             g_ee: s.g_ee,
-        }))
+        });
+        if self.layout.has_limits() {
+            // q⁻: the configuration one step Δτ back along the arm's motion, so that stage 0's
+            // (J_b†(q) − J_b†(q⁻)) a/Δτ is the J̇_b† term of q̈_d the servo will command.
+            let q_back = &s.q - &s.dq * self.step;
+            x[self.layout.dq_d_prev()].copy_from_slice(q_back.as_slice());
+        }
+        Ok(x)
+    }
+
+    /// Whether the OCP keeps the arm's limits.
+    pub fn has_limits(&self) -> bool {
+        self.layout.has_limits()
     }
 
     /// Lemma 2's stabilizing law `u_k = −KNx`, `K = (ρ/2) R⁻¹`, at a solver state.
@@ -424,6 +495,56 @@ impl RhcController {
             .collect()
     }
 
+    /// The largest `α ∈ [0, 1]` such that the torque law with `u̇_c = α·rate` stays within the
+    /// effort limits at the update (the torque is affine in α: `τ(α) = τ₀ + α M J_b† Ad(g_d)
+    /// rate`); 0 where `τ₀` alone is past a limit (the servo then saturates it).
+    fn ramp_scale(
+        &self,
+        s: &VisualLoopState,
+        u: &[f64],
+        rate: &Vector6<f64>,
+    ) -> Result<f64, Error> {
+        use super::torque::{reference_acceleration, torque_law, JointReference};
+        let l = self.layout;
+        let q_d = reference_velocity(&self.arm, &s.q, &self.g_d, &s.u_c_applied)?;
+        let a0 = reference_acceleration(
+            &self.arm,
+            &s.q,
+            &s.dq,
+            &self.g_d,
+            &s.u_c_applied,
+            &Vector6::zeros(),
+        )?;
+        let u_xi = DVector::from_column_slice(&u[l.u_xi()]);
+        let tau0 = torque_law(
+            &self.arm,
+            &s.q,
+            &s.dq,
+            &JointReference {
+                velocity: q_d,
+                acceleration: a0,
+            },
+            &self.g_d,
+            &s.e_c,
+            &u_xi,
+        );
+        let dtau = self.arm.mass_matrix(&s.q)
+            * reference_velocity(&self.arm, &s.q, &self.g_d, rate)?;
+        let mut alpha = 1.0f64;
+        for ((lim, t0), dt) in self.limits.iter().zip(tau0.iter()).zip(dtau.iter()) {
+            let Some(e) = lim.effort else { continue };
+            if t0.abs() >= e {
+                return Ok(0.0);
+            }
+            if *dt > 0.0 {
+                alpha = alpha.min((e - t0) / dt);
+            } else if *dt < 0.0 {
+                alpha = alpha.min((-e - t0) / dt);
+            }
+        }
+        Ok(alpha.clamp(0.0, 1.0))
+    }
+
     fn note(&mut self, line: String) {
         if self.log.len() < MAX_LOG_LINES {
             self.log.push(line);
@@ -432,17 +553,25 @@ impl RhcController {
         }
     }
 
+    /// The restart guess over the horizon: the hold input with limits, else the CLF law's.
+    fn restart_guess(&self, u_clf: &[f64]) -> (Vec<f64>, &'static str) {
+        match &self.hold {
+            Some(h) => (self.repeated(h), "the reference in force"),
+            None => (self.repeated(u_clf), "it"),
+        }
+    }
+
     fn fallback(&mut self, t: f64, x: &[f64], cause: String) -> Result<Vec<f64>, Error> {
         self.stats.fallbacks += 1;
         let u = self.clf_input(x);
         let interval = self.settings.initial_solve.reinit_interval;
         if self.last_reinit.is_some_and(|t0| t - t0 < interval - 1e-12) {
-            let guess = self.repeated(&u);
+            let (guess, from) = self.restart_guess(&u);
             self.solver
                 .set_solution(&guess)
                 .map_err(|e| Error::solver_in("re-initialising the solver after a fallback", e))?;
             self.note(format!(
-                "t = {t:.4} s: {cause}; applied the CLF law K = (ρ/2)R⁻¹ and restarted C/GMRES from it (the last full re-initialisation was less than {interval} s ago)"
+                "t = {t:.4} s: {cause}; applied the CLF law K = (ρ/2)R⁻¹ and restarted C/GMRES from {from} (the last full re-initialisation was less than {interval} s ago)"
             ));
             return Ok(u);
         }
@@ -456,8 +585,8 @@ impl RhcController {
             Ok(Some(rep)) => format!("re-initialised the solver: {}", rep.line()),
             Ok(None) => "re-initialised the solver from the CLF law".to_string(),
             Err(e) => {
-                // Not fatal here: the CLF law holds the arm and C/GMRES restarts from it.
-                let guess = self.repeated(&u);
+                // Not fatal here: the CLF law holds the arm and C/GMRES restarts.
+                let (guess, _) = self.restart_guess(&u);
                 self.solver.set_solution(&guess).map_err(|e| {
                     Error::solver_in("re-initialising the solver after a fallback", e)
                 })?;
@@ -491,7 +620,17 @@ impl RhcController {
         } else {
             "the initial solve"
         };
-        let starts = settings.starts(&self.clf_input(x), self.settings.steps, previous);
+        let mut starts = settings.starts(&self.clf_input(x), self.settings.steps, previous);
+        if let Some(h) = &self.hold {
+            // First, so that it is also the guess when no run converges.
+            starts.insert(
+                0,
+                super::initial_solve::Start {
+                    name: "hold".into(),
+                    u: self.repeated(h),
+                },
+            );
+        }
         match initial_solve(self.solver.as_mut(), t, x, &starts, &settings) {
             Ok(rep) => {
                 if !rep.second_order.is_minimum {
@@ -527,7 +666,8 @@ impl RhcController {
                     .set_solution(&starts[0].u)
                     .map_err(|e| Error::solver_in(what, e))?;
                 self.note(format!(
-                    "t = {t:.4} s: warning: {what}: {detail}; C/GMRES starts from the CLF law"
+                    "t = {t:.4} s: warning: {what}: {detail}; C/GMRES starts from {}",
+                    if self.hold.is_some() { "the reference in force" } else { "the CLF law" }
                 ));
                 Ok(None)
             }
@@ -550,6 +690,14 @@ impl Controller for RhcController {
                 let v = est.update(state.t, state.g_co_bar * state.g_ee);
                 self.solver.set_target_velocity(v);
             }
+        }
+        if l.has_limits() {
+            let g = self.arm.gravity_torque(&state.q);
+            self.solver.set_operating_point(state.q.as_slice(), g.as_slice());
+            let mut hold = self.clf_input(&x);
+            hold[l.u_xi()].fill(0.0);
+            hold[l.u_c()].copy_from_slice(state.u_c_applied.as_slice());
+            self.hold = Some(hold);
         }
         let nu = l.input_dim();
         let (u, residual, us) = if !self.initialised {
@@ -642,7 +790,16 @@ impl Controller for RhcController {
         let (u_c, u_c_rate) = match self.settings.u_c_hold {
             UcHold::Continuous => {
                 let next = u_c_solver + u_c_rate * self.period;
-                (state.u_c_applied, (next - state.u_c_applied) / self.period)
+                let rate = (next - state.u_c_applied) / self.period;
+                // With torque limits the ramp is slowed where its reference acceleration
+                // M J_b† Ad(g_d) u̇_c would take the torque past τ̄ (module `ocp::limits`); this
+                // keeps a fallback bumpless too.
+                let rate = if self.torque_limited {
+                    rate * self.ramp_scale(state, &u, &rate)?
+                } else {
+                    rate
+                };
+                (state.u_c_applied, rate)
             }
             UcHold::Extrapolate => (u_c_solver, u_c_rate),
         };
@@ -656,6 +813,8 @@ impl Controller for RhcController {
             u_e: Vector6::from_column_slice(&u[l.u_e()]),
             residual: Some(residual),
             update_us: Some(us),
+            // A fallback does not plan within the limits: the servo saturates it.
+            saturate: fell_back,
         })
     }
 

@@ -2,7 +2,8 @@
 //! state or input for a fixed number of joints, and the physical state of any arm.
 //!
 //! State (`n_x = 2n + 14`): `x = [q (n); ξ (n); p_ec (3); Q_ec (4); p_ee (3); Q_ee (4)]`,
-//! rotations as quaternions `[w, x, y, z]`. Input (`n_u = n + 12`): `u = [u_ξ (n); u_c (6);
+//! rotations as quaternions `[w, x, y, z]`; an OCP with limits appends the reference velocity of
+//! the previous stage `q̇_d⁻ (n)` ([`Layout::dq_d_prev`], model §12), so `n_x = 3n + 14`. Input (`n_u = n + 12`): `u = [u_ξ (n); u_c (6);
 //! u_e (6)]`, ordered like R.
 
 use crate::lie::{quat, Pose};
@@ -14,12 +15,33 @@ use std::ops::Range;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Layout {
     n: usize,
+    limits: bool,
 }
 
 impl Layout {
     /// The layout for `n` joints.
     pub const fn new(n: usize) -> Self {
-        Self { n }
+        Self { n, limits: false }
+    }
+
+    /// The layout for `n` joints of an OCP with limits: the state ends with `q̇_d⁻`.
+    pub const fn with_limits(n: usize) -> Self {
+        Self { n, limits: true }
+    }
+
+    /// Whether the state carries `q̇_d⁻` (an OCP with limits).
+    pub const fn has_limits(&self) -> bool {
+        self.limits
+    }
+
+    /// The previous stage's reference velocity `q̇_d⁻` (empty without limits).
+    pub const fn dq_d_prev(&self) -> Range<usize> {
+        let start = 2 * self.n + 14;
+        if self.limits {
+            start..start + self.n
+        } else {
+            start..start
+        }
     }
 
     /// Number of joints n.
@@ -27,9 +49,13 @@ impl Layout {
         self.n
     }
 
-    /// `n_x = 2n + 14`.
+    /// `n_x = 2n + 14` (`3n + 14` with limits).
     pub const fn state_dim(&self) -> usize {
-        2 * self.n + 14
+        if self.limits {
+            3 * self.n + 14
+        } else {
+            2 * self.n + 14
+        }
     }
 
     /// `n_u = n + 12`.
@@ -82,7 +108,8 @@ impl Layout {
         self.n + 6..self.n + 12
     }
 
-    /// Packs a physical state into a state vector (quaternions with `w ≥ 0`).
+    /// Packs a physical state into a state vector (quaternions with `w ≥ 0`; `q̇_d⁻` zero, for
+    /// the caller to set).
     pub fn pack(&self, s: &PhysicalState) -> Vec<f64> {
         let mut x = vec![0.0; self.state_dim()];
         x[self.q()].copy_from_slice(s.q.as_slice());

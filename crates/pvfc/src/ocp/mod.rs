@@ -13,11 +13,13 @@
 //!   [`MAX_FAST_JOINTS`] joints.
 
 pub mod layout;
+pub mod limits;
 mod model;
 pub(crate) mod pose;
 mod reference;
 
 pub use layout::{Layout, PhysicalState};
+pub use limits::{ConstraintSettings, OcpLimits};
 pub use model::VisualServoModel;
 pub use reference::ReferenceOcp;
 
@@ -55,11 +57,20 @@ pub trait VisualServoProblem: OcpProblem + Send {
     fn set_target_velocity(&mut self, v_wo: Vector6<f64>);
     /// How the derivatives are computed.
     fn derivatives(&self) -> Derivatives;
+    /// Sets the update's configuration `q` and `g(q)` (no effect without limits).
+    fn set_operating_point(&mut self, _q: &[f64], _g: &[f64]) {}
 }
 
 impl<A: FixedArm<N> + 'static, const N: usize> VisualServoProblem for VisualServoModel<A, N> {
     fn layout(&self) -> Layout {
-        Layout::new(N)
+        if self.limits().is_some() {
+            Layout::with_limits(N)
+        } else {
+            Layout::new(N)
+        }
+    }
+    fn set_operating_point(&mut self, q: &[f64], g: &[f64]) {
+        VisualServoModel::set_operating_point(self, q, g)
     }
     fn weights(&self) -> &CostWeights {
         VisualServoModel::weights(self)
@@ -99,6 +110,11 @@ pub trait HorizonSolver: Send {
     fn derivatives(&self) -> Derivatives;
     /// Sets the predicted target body velocity `V^b_wo`.
     fn set_target_velocity(&mut self, v_wo: Vector6<f64>);
+    /// Sets the update's configuration `q` and `g(q)` (no effect without limits).
+    fn set_operating_point(&mut self, q: &[f64], g: &[f64]);
+    /// The OCP's stage constraints `c_j ≤ 0` along the current prediction, stage-major
+    /// (empty without limits).
+    fn constraint_values(&mut self, t: f64, x: &[f64]) -> Result<Vec<f64>, CgmresError>;
     /// [`Cgmres::update`].
     fn update(&mut self, t: f64, x: &[f64]) -> Result<UpdateReport, CgmresError>;
     /// [`Cgmres::solve_to_convergence`].
@@ -162,6 +178,14 @@ impl<P: VisualServoProblem> HorizonSolver for Cgmres<P> {
     }
     fn set_target_velocity(&mut self, v_wo: Vector6<f64>) {
         self.problem_mut().set_target_velocity(v_wo)
+    }
+    fn set_operating_point(&mut self, q: &[f64], g: &[f64]) {
+        self.problem_mut().set_operating_point(q, g)
+    }
+    fn constraint_values(&mut self, t: f64, x: &[f64]) -> Result<Vec<f64>, CgmresError> {
+        let mut out = Vec::new();
+        Cgmres::constraint_values(self, t, x, &mut out)?;
+        Ok(out)
     }
     fn update(&mut self, t: f64, x: &[f64]) -> Result<UpdateReport, CgmresError> {
         Cgmres::update(self, t, x)
@@ -239,15 +263,29 @@ fn boxed<P: VisualServoProblem + 'static>(
 
 /// C/GMRES for the OCP of `arm` with reference `g_d` and these weights: the fast model for the
 /// planar arm and for serial chains of 1 to [`MAX_FAST_JOINTS`] joints, the reference model (by
-/// AD) beyond, or everywhere with `derivatives = Automatic`.
+/// AD) beyond, or everywhere with `derivatives = Automatic`. With `limits` the OCP keeps them
+/// (module [`limits`]); that needs the fast model.
 pub fn horizon_solver(
     arm: &Arm,
     g_d: &Pose<f64>,
     weights: &CostWeights,
     settings: Settings,
     derivatives: Derivatives,
+    limits: Option<OcpLimits>,
 ) -> Result<Box<dyn HorizonSolver>, Error> {
     weights.validate(arm.dof(), "weights")?;
+    let fast = match arm {
+        Arm::Planar2(_) => true,
+        Arm::Chain(c) => (1..=MAX_FAST_JOINTS).contains(&c.dof()),
+    };
+    if limits.is_some() && !(fast && derivatives == Derivatives::HandWritten) {
+        return Err(Error::invalid(
+            "rhc.constraints",
+            format!(
+                "limits in the OCP need the fast model (hand-written derivatives, an arm of 1–{MAX_FAST_JOINTS} joints); set rhc.constraints.enabled = false to plan without them"
+            ),
+        ));
+    }
     if derivatives == Derivatives::Automatic {
         return boxed(
             ReferenceOcp::new(arm.clone(), *g_d, weights.clone()),
@@ -257,14 +295,14 @@ pub fn horizon_solver(
     macro_rules! chain {
         ($c:expr, $($n:literal),*) => {
             match $c.dof() {
-                $($n => fixed_chain::<$n>($c, g_d, weights, settings),)*
+                $($n => fixed_chain::<$n>($c, g_d, weights, settings, limits),)*
                 _ => boxed(ReferenceOcp::new(arm.clone(), *g_d, weights.clone()), settings),
             }
         };
     }
     match arm {
         Arm::Planar2(p) => boxed(
-            VisualServoModel::new(p.clone(), *g_d, weights.clone()),
+            VisualServoModel::new(p.clone(), *g_d, weights.clone()).with_limits(limits),
             settings,
         ),
         Arm::Chain(c) => chain!(c, 1, 2, 3, 4, 5, 6, 7),
@@ -276,8 +314,89 @@ fn fixed_chain<const N: usize>(
     g_d: &Pose<f64>,
     weights: &CostWeights,
     settings: Settings,
+    limits: Option<OcpLimits>,
 ) -> Result<Box<dyn HorizonSolver>, Error> {
     let arm = FixedChain::<N>::new(chain)
         .ok_or_else(|| Error::invalid("arm", format!("the chain does not have {N} joints")))?;
-    boxed(VisualServoModel::new(arm, *g_d, weights.clone()), settings)
+    boxed(
+        VisualServoModel::new(arm, *g_d, weights.clone()).with_limits(limits),
+        settings,
+    )
+}
+
+/// Checks the fast model's hand-written constraint derivatives ([`OcpProblem::constraint_vjp`])
+/// against forward-mode AD of its constraint functions at `samples` seeded random points (random
+/// joint state, error poses, previous reference velocity, input and weights, with `g(q)` set):
+/// the largest relative error. For tests and for a user's own arm.
+pub fn check_limit_derivatives(
+    arm: &Arm,
+    g_d: &Pose<f64>,
+    weights: &CostWeights,
+    limits: OcpLimits,
+    samples: usize,
+    seed: u64,
+) -> Result<f64, Error> {
+    fn check<P: OcpProblem>(p: &P, samples: usize, seed: u64) -> Result<f64, Error> {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let (nx, nu, nc) = (p.state_dim(), p.input_dim(), p.constraint_dim());
+        let n = (nx - 14) / 3;
+        let mut worst = 0.0f64;
+        for _ in 0..samples {
+            let mut x: Vec<f64> = (0..nx).map(|_| rng.random_range(-0.8..0.8)).collect();
+            for q in [2 * n + 3..2 * n + 7, 2 * n + 10..2 * n + 14] {
+                let norm = x[q.clone()].iter().map(|v| v * v).sum::<f64>().sqrt();
+                x[q].iter_mut().for_each(|v| *v /= norm);
+            }
+            let u: Vec<f64> = (0..nu).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let w: Vec<f64> = (0..nc).map(|_| rng.random_range(0.0..2.0)).collect();
+            let point = cgmres::ConstraintPoint {
+                t: 0.0,
+                x: &x,
+                u: &u,
+                weights: &w,
+            };
+            let e = cgmres::check_constraint_derivatives(p, &[point])
+                .map_err(Error::solver)?
+                .ok_or_else(|| Error::invalid("rhc.constraints", "no hand-written derivative"))?;
+            worst = worst.max(e);
+        }
+        Ok(worst)
+    }
+    fn chain_check<const N: usize>(
+        chain: &crate::robot::chain::SerialChain,
+        g_d: &Pose<f64>,
+        weights: &CostWeights,
+        mut limits: OcpLimits,
+        samples: usize,
+        seed: u64,
+    ) -> Result<f64, Error> {
+        let arm = FixedChain::<N>::new(chain)
+            .ok_or_else(|| Error::invalid("arm", format!("the chain does not have {N} joints")))?;
+        let q = nalgebra::DVector::from_element(N, 0.3);
+        let g: Vec<f64> = chain.gravity_torque(&q).iter().copied().collect();
+        limits.set_operating_point(q.as_slice(), &g);
+        let model = VisualServoModel::new(arm, *g_d, weights.clone()).with_limits(Some(limits));
+        check(&model, samples, seed)
+    }
+    match arm {
+        Arm::Planar2(p) => check(
+            &VisualServoModel::new(p.clone(), *g_d, weights.clone()).with_limits(Some(limits)),
+            samples,
+            seed,
+        ),
+        Arm::Chain(c) => match c.dof() {
+            1 => chain_check::<1>(c, g_d, weights, limits, samples, seed),
+            2 => chain_check::<2>(c, g_d, weights, limits, samples, seed),
+            3 => chain_check::<3>(c, g_d, weights, limits, samples, seed),
+            4 => chain_check::<4>(c, g_d, weights, limits, samples, seed),
+            5 => chain_check::<5>(c, g_d, weights, limits, samples, seed),
+            6 => chain_check::<6>(c, g_d, weights, limits, samples, seed),
+            7 => chain_check::<7>(c, g_d, weights, limits, samples, seed),
+            n => Err(Error::invalid(
+                "arm",
+                format!("{n} joints: no fast model (1–{MAX_FAST_JOINTS})"),
+            )),
+        },
+    }
 }

@@ -17,6 +17,7 @@
 //! ([`super::ReferenceOcp`]) in `tests/ocp_models.rs`.
 
 use super::layout::{Input, State};
+use super::limits::{OcpLimits, Quantity};
 use super::pose::{pose_step_adjoint, write_pose_rates, write_pose_steps, PoseMotion};
 use crate::error_system::CostWeights;
 use crate::lie::{
@@ -25,7 +26,7 @@ use crate::lie::{
 };
 use crate::robot::FixedArm;
 use crate::scalar::{c, re, Real};
-use cgmres::OcpProblem;
+use cgmres::{Barrier, OcpProblem};
 use nalgebra::{Cholesky, Const, SMatrix, SVector, Vector3, Vector6};
 
 /// The OCP of model §8.1 with the prediction model of §8.3, for an arm `A` of `N` joints.
@@ -36,6 +37,8 @@ pub struct VisualServoModel<A, const N: usize> {
     weights: CostWeights,
     /// Predicted target body velocity `V^b_wo` (zero: the paper's static-target model).
     v_wo: Vector6<f64>,
+    /// The arm's limits as stage constraints (model §12); the state then ends with `q̇_d⁻`.
+    limits: Option<OcpLimits>,
 }
 
 /// A factorised symmetric positive definite N × N matrix: an explicit inverse for N ≤ 2 (cheaper
@@ -175,7 +178,59 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
             g_d,
             weights,
             v_wo: Vector6::zeros(),
+            limits: None,
         }
+    }
+
+    /// The same OCP keeping these limits (module [`super::limits`]).
+    pub fn with_limits(mut self, limits: Option<OcpLimits>) -> Self {
+        self.limits = limits;
+        self
+    }
+
+    /// The limits kept, if any.
+    pub fn limits(&self) -> Option<&OcpLimits> {
+        self.limits.as_ref()
+    }
+
+    /// Sets the update's configuration and `g(q)` ([`OcpLimits::set_operating_point`]).
+    pub fn set_operating_point(&mut self, q: &[f64], g: &[f64]) {
+        if let Some(l) = &mut self.limits {
+            l.set_operating_point(q, g);
+        }
+    }
+
+    /// Offset of `q⁻` in the state.
+    const DELAY: usize = 2 * N + 14;
+
+    /// The reference velocity at the previous stage's configuration, `d⁻ = J_b†(q⁻) a`, and
+    /// what its reverse pass needs; `None` at a singular `q⁻`.
+    #[allow(clippy::type_complexity)]
+    fn previous_reference<S: Real>(
+        &self,
+        x: &[S],
+        a: &Vector6<S>,
+    ) -> Option<(A::Kinematics<S>, SMatrix<S, 6, N>, SVector<S, N>, Pinv<S, N>)> {
+        let q_prev = SVector::<S, N>::from_column_slice(&x[Self::DELAY..Self::DELAY + N]);
+        let kin = self.arm.kinematics(&q_prev);
+        let jb = self.arm.hand_jacobian(&kin);
+        let (d, pinv) = Pinv::apply(&jb, a)?;
+        Some((kin, jb, d, pinv))
+    }
+
+    /// The predicted torque of the torque law (16) at a stage (module [`super::limits`]):
+    /// `τ = J_bᵀβ + u_ξ + M(q) (d − J_b†(q⁻) a)/Δτ + C(q, q̇) d + g`; `None` at a singular `q⁻`.
+    fn predicted_torque<S: Real>(
+        &self,
+        f: &Forward<A, S, N>,
+        x: &[S],
+        lim: &OcpLimits,
+    ) -> Option<SVector<S, N>> {
+        let (_, _, d_prev, _) = self.previous_reference(x, &f.a)?;
+        let a_d = (f.d - d_prev) * c::<S>(1.0 / lim.step);
+        let (c_d, _) = self.arm.coriolis_pass(&f.kin, &f.dq, &f.d);
+        let g = SVector::<S, N>::from_iterator(lim.gravity.iter().map(|v| c::<S>(*v)));
+        Some(f.jb.transpose() * f.beta_ec + f.u.u_xi + self.arm.inertia(&f.kin) * a_d + c_d + g)
     }
 
     /// The arm.
@@ -261,7 +316,11 @@ fn write_nan<S: Real>(out: &mut [S]) {
 
 impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
     fn state_dim(&self) -> usize {
-        2 * N + 14
+        if self.limits.is_some() {
+            3 * N + 14
+        } else {
+            2 * N + 14
+        }
     }
 
     fn input_dim(&self) -> usize {
@@ -279,6 +338,13 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
             Self::pose_motions(&f),
             State::<S, N>::poses_mut(dx),
         );
+        if let Some(lim) = &self.limits {
+            // q⁻ follows q one step behind: its rate is the backward difference.
+            let k = c::<S>(1.0 / lim.step);
+            for i in 0..N {
+                dx[Self::DELAY + i] = (x[i] - x[Self::DELAY + i]) * k;
+            }
+        }
     }
 
     /// Model §8.3: Euler on q, ξ and p; rotations on the group (spatial form, module `pose`).
@@ -296,6 +362,9 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
             dt,
             State::<S, N>::poses_mut(xn),
         );
+        if self.limits.is_some() {
+            xn[Self::DELAY..Self::DELAY + N].copy_from_slice(&x[..N]);
+        }
     }
 
     /// Eq. (23): `l = q_ξ‖ξ‖² + q_pc‖p_ec‖² + q_Rc φ(R_ec) + q_pe‖p_ee‖² + q_Re φ(R_ee) + uᵀRu`.
@@ -398,8 +467,11 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
             &mut b_qc,
         );
 
-        // q̇ = ξ + d, d = J_b† a, a = Ad(g_d) u_c.
+        // q̇ = ξ + d, d = J_b† a, a = Ad(g_d) u_c; with limits q is also the next q⁻.
         b_xi += b_dq;
+        if self.limits.is_some() {
+            b_q += SVector::<f64, N>::from_column_slice(&lam[Self::DELAY..Self::DELAY + N]);
+        }
         let (b_j_pinv, b_a) = f.pinv.vjp(&f.jb, &f.a, &f.d, &b_dq);
         b_j += b_j_pinv;
         let b_uc = adjoint_transpose_apply(&self.g_d, &b_a);
@@ -421,6 +493,10 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
             quat_ee: b_qe,
         }
         .write(gx);
+        if self.limits.is_some() {
+            // q⁻ enters only the constraints (their share is added by the solver).
+            gx[Self::DELAY..Self::DELAY + N].fill(0.0);
+        }
         let inv_dt = 1.0 / dt;
         Input::<f64, N> {
             u_xi: b_r,
@@ -453,6 +529,146 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
             quat_ee: b_qe,
         }
         .write(g);
+        if self.limits.is_some() {
+            g[Self::DELAY..Self::DELAY + N].fill(0.0);
+        }
+        true
+    }
+
+    fn constraint_dim(&self) -> usize {
+        self.limits.as_ref().map_or(0, |l| l.constraints.len())
+    }
+
+    fn constraint_centre(&self, c0: &mut [f64]) -> bool {
+        match &self.limits {
+            Some(l) => {
+                c0.copy_from_slice(&l.centre);
+                true
+            }
+            None => false,
+        }
+    }
+
+    fn barrier(&self) -> Barrier {
+        self.limits
+            .as_ref()
+            .map_or_else(Barrier::default, |l| l.barrier)
+    }
+
+    /// Model §12 (module [`super::limits`]): `c_j = k_j · value_j − offset_j`.
+    fn constraints<S: Real>(&self, _t: S, x: &[S], u: &[S], out: &mut [S]) {
+        let Some(lim) = &self.limits else { return };
+        let Some(f) = self.forward(x, u) else {
+            return write_nan(out);
+        };
+        let tau = if lim.has_torque {
+            match self.predicted_torque(&f, x, lim) {
+                Some(t) => t,
+                None => return write_nan(out),
+            }
+        } else {
+            SVector::zeros()
+        };
+        for (o, con) in out.iter_mut().zip(&lim.constraints) {
+            let v = match con.quantity {
+                Quantity::Torque => tau[con.joint],
+                Quantity::Velocity => f.dq[con.joint],
+                Quantity::Position => f.x.q[con.joint],
+            };
+            *o = v * c::<S>(con.k) - c::<S>(con.offset);
+        }
+    }
+
+    /// Hand-written `Σ_j w_j ∇c_j`, added to `gx`, `gu`: the torque's reverse pass (module
+    /// docs), then `q̇ = ξ + d` and `d = J_b† a` as in the stage gradient.
+    fn constraint_vjp(
+        &self,
+        _t: f64,
+        x: &[f64],
+        u: &[f64],
+        w: &[f64],
+        gx: &mut [f64],
+        gu: &mut [f64],
+    ) -> bool {
+        let Some(lim) = &self.limits else {
+            return true;
+        };
+        let Some(f) = self.forward(x, u) else {
+            return false;
+        };
+        let mut b_tau = SVector::<f64, N>::zeros();
+        let mut b_dq = SVector::<f64, N>::zeros();
+        let mut b_q = SVector::<f64, N>::zeros();
+        for (con, &wj) in lim.constraints.iter().zip(w) {
+            let g = wj * con.k;
+            match con.quantity {
+                Quantity::Torque => b_tau[con.joint] += g,
+                Quantity::Velocity => b_dq[con.joint] += g,
+                Quantity::Position => b_q[con.joint] += g,
+            }
+        }
+        let mut b_xi = SVector::<f64, N>::zeros();
+        let mut b_d = SVector::<f64, N>::zeros();
+        let mut b_j = SMatrix::<f64, 6, N>::zeros();
+        let mut b_a_prev = Vector6::<f64>::zeros();
+        if lim.has_torque {
+            // τ = J_bᵀβ + u_ξ + M a_d + C(q, q̇) d + g, a_d = (d − d⁻)/Δτ, d⁻ = J_b†(q⁻) a.
+            let Some((kin_p, jb_p, d_prev, pinv_p)) = self.previous_reference(x, &f.a) else {
+                return false;
+            };
+            let a_d = (f.d - d_prev) / lim.step;
+            let (_, mut tape) = self.arm.coriolis_pass(&f.kin, &f.dq, &f.d);
+            let (sq, sv, sw) =
+                self.arm
+                    .dynamics_vjp(&f.kin, &mut tape, &f.dq, &f.d, &a_d, &b_tau);
+            b_q += sq;
+            b_dq += sv;
+            b_d += sw;
+            let mb = self.arm.inertia(&f.kin) * b_tau / lim.step;
+            b_d += mb;
+            // d⁻ = J_b†(q⁻) a with cotangent −mb.
+            let (b_jp, b_ap) = pinv_p.vjp(&jb_p, &f.a, &d_prev, &(-mb));
+            b_a_prev = b_ap;
+            let b_qp = self.arm.jacobian_vjp(&kin_p, &jb_p, &b_jp);
+            for i in 0..N {
+                gx[Self::DELAY + i] += b_qp[i];
+            }
+            b_j += f.beta_ec * b_tau.transpose();
+            let b_ec = adjoint_inv_apply(&self.g_d, &(f.jb * b_tau));
+            let mut b_qc = [0.0; 4];
+            quat::rotation_error_vjp(
+                &f.x.quat_ec,
+                &Vector3::new(b_ec[3], b_ec[4], b_ec[5]),
+                &mut b_qc,
+            );
+            let l = super::layout::Layout::new(N);
+            for (g, b) in gx[l.p_ec()].iter_mut().zip(b_ec.iter()) {
+                *g += b;
+            }
+            for (g, b) in gx[l.quat_ec()].iter_mut().zip(&b_qc) {
+                *g += b;
+            }
+            for (g, b) in gu[l.u_xi()].iter_mut().zip(b_tau.iter()) {
+                *g += b;
+            }
+        }
+        // q̇ = ξ + d; d = J_b† a, a = Ad(g_d) u_c.
+        b_xi += b_dq;
+        b_d += b_dq;
+        let (b_j_pinv, b_a) = f.pinv.vjp(&f.jb, &f.a, &f.d, &b_d);
+        b_j += b_j_pinv;
+        let b_uc = adjoint_transpose_apply(&self.g_d, &(b_a + b_a_prev));
+        b_q += self.arm.jacobian_vjp(&f.kin, &f.jb, &b_j);
+        let l = super::layout::Layout::new(N);
+        for (g, b) in gx[l.q()].iter_mut().zip(b_q.iter()) {
+            *g += b;
+        }
+        for (g, b) in gx[l.xi()].iter_mut().zip(b_xi.iter()) {
+            *g += b;
+        }
+        for (g, b) in gu[l.u_c()].iter_mut().zip(b_uc.iter()) {
+            *g += b;
+        }
         true
     }
 }

@@ -62,6 +62,12 @@ pub struct Summary {
     /// The entries that violate it.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub clf_violations: Vec<crate::error_system::ClfViolation>,
+    /// The arm's limits (model §12) and how the run met them: commanded torque against τ̄
+    /// (steps and amount clipped by the plant), speed and position against their limits.
+    /// Absent when the arm has no limits. Lemma 2 and Theorem 2 hold only where no limit is
+    /// active (near the goal); with limits active the closed loop is measured, not proven.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub constraints: Option<crate::sim::LimitStats>,
     /// Counted events.
     pub events: crate::sim::EventCounts,
     /// Wall-clock time of the run (s).
@@ -112,6 +118,7 @@ impl Summary {
             energy_tolerance: tol,
             clf_condition_holds: setup.clf_violations.is_empty(),
             clf_violations: setup.clf_violations.clone(),
+            constraints: crate::robot::has_limits(&st.limits.limits).then(|| st.limits.clone()),
             events: result.events.clone(),
             wall_time_s: result.wall_time_s,
             controller_report,

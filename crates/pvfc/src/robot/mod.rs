@@ -158,6 +158,82 @@ impl JointLimits {
     }
 }
 
+/// `[arm.limits]` of a scenario: per-joint limits as arrays of one entry per joint (any subset),
+/// replacing the model's values field by field. Model §12: `|τ_i| ≤ τ̄_i` (`torque`),
+/// `|q̇_i| ≤ q̇̄_i` (`velocity`), `q_i⁻ ≤ q_i ≤ q_i⁺` (`lower`, `upper`).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LimitsSpec {
+    /// Torque (effort) limits τ̄ (N·m or N).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torque: Option<Vec<f64>>,
+    /// Speed limits q̇̄ (rad/s or m/s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub velocity: Option<Vec<f64>>,
+    /// Lower position limits q⁻ (rad or m).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lower: Option<Vec<f64>>,
+    /// Upper position limits q⁺ (rad or m).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub upper: Option<Vec<f64>>,
+}
+
+impl LimitsSpec {
+    /// The model's limits with this table's arrays in place of the fields they give, checked;
+    /// the error is `(field, message)` with `what` (e.g. `arm.limits`) as the field's prefix.
+    pub fn apply(
+        &self,
+        model: &[JointLimits],
+        what: &str,
+    ) -> Result<Vec<JointLimits>, (String, String)> {
+        let n = model.len();
+        let mut out = model.to_vec();
+        let fields: [(&str, &Option<Vec<f64>>, fn(&mut JointLimits, f64)); 4] = [
+            ("torque", &self.torque, |l, v| l.effort = Some(v)),
+            ("velocity", &self.velocity, |l, v| l.velocity = Some(v)),
+            ("lower", &self.lower, |l, v| l.lower = Some(v)),
+            ("upper", &self.upper, |l, v| l.upper = Some(v)),
+        ];
+        for (name, values, set) in fields {
+            let Some(values) = values else { continue };
+            if values.len() != n {
+                return Err((
+                    format!("{what}.{name}"),
+                    format!("needs {n} entries (one per joint), got {}", values.len()),
+                ));
+            }
+            for (l, &v) in out.iter_mut().zip(values) {
+                set(l, v);
+            }
+        }
+        for (i, l) in out.iter().enumerate() {
+            l.validate(&format!("{what}[joint {}]", i + 1))?;
+        }
+        Ok(out)
+    }
+}
+
+/// Whether any joint has any limit.
+pub fn has_limits(limits: &[JointLimits]) -> bool {
+    limits.iter().any(|l| {
+        l.lower.is_some() || l.upper.is_some() || l.velocity.is_some() || l.effort.is_some()
+    })
+}
+
+/// Clips each torque to its joint's effort limit; returns whether any was clipped.
+pub fn saturate_torque(limits: &[JointLimits], tau: &mut DVector<f64>) -> bool {
+    let mut clipped = false;
+    for (t, l) in tau.iter_mut().zip(limits) {
+        if let Some(e) = l.effort {
+            if t.abs() > e {
+                *t = t.clamp(-e, e);
+                clipped = true;
+            }
+        }
+    }
+    clipped
+}
+
 /// The arm of a scenario, built from its description.
 #[derive(Clone, Debug)]
 pub enum Arm {

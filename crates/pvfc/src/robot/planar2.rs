@@ -29,6 +29,9 @@ pub struct Planar2Params {
     /// Link inertias about the centre of mass, z axis (kg m²); default `m L²/12`.
     #[serde(default, deserialize_with = "crate::strict::option_array")]
     pub inertias: Option<[f64; 2]>,
+    /// Joint limits `[arm.limits]` (default none: the paper's arm has no limits).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub limits: Option<super::LimitsSpec>,
 }
 
 impl Default for Planar2Params {
@@ -39,6 +42,7 @@ impl Default for Planar2Params {
             masses: [1.5, 1.0],
             com: None,
             inertias: None,
+            limits: None,
         }
     }
 }

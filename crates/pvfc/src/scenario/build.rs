@@ -57,14 +57,15 @@ impl Setup {
     }
 
     /// The receding-horizon controller with the scenario's weights and `[rhc]` settings,
-    /// updated every `timing.control_period`.
+    /// updated every `timing.control_period`, keeping the arm's limits.
     pub fn rhc_controller(&self) -> Result<RhcController, Error> {
-        RhcController::new(
+        RhcController::with_limits(
             &self.world.arm,
             &self.world.g_d,
             &self.weights,
             &self.rhc,
             self.sim.timing.control_period,
+            &self.world.limits,
         )
     }
 
@@ -95,6 +96,16 @@ impl Scenario {
             ArmSpec::Chain(spec) => Arm::Chain(Box::new(spec.build()?)),
         };
         let n = arm.dof();
+        let spec = match &self.arm {
+            ArmSpec::Planar2(p) => &p.limits,
+            ArmSpec::Chain(c) => &c.limits,
+        };
+        let limits = match spec {
+            Some(spec) => spec
+                .apply(&arm.joint_limits(), "arm.limits")
+                .map_err(|(field, message)| Error::invalid(field, message))?,
+            None => arm.joint_limits(),
+        };
         for (field, v) in [
             ("initial.q", &self.initial.q),
             ("initial.dq", &self.initial.dq),
@@ -106,6 +117,18 @@ impl Scenario {
                 ));
             }
             finite_all(field, v)?;
+        }
+        for (i, (l, &q)) in limits.iter().zip(&self.initial.q).enumerate() {
+            if !l.contains(q) {
+                return Err(Error::invalid(
+                    format!("initial.q[{i}]"),
+                    format!(
+                        "{q} is outside the joint's position limits [{}, {}] (arm.limits or the model's)",
+                        l.lower.map_or("-inf".into(), |v| v.to_string()),
+                        l.upper.map_or("inf".into(), |v| v.to_string())
+                    ),
+                ));
+            }
         }
         self.timing.validate(self.duration)?;
         self.passivity.validate(n, "passivity")?;
@@ -312,6 +335,7 @@ impl Scenario {
             g_co_bar0,
             q0,
             dq0: DVector::from_vec(self.initial.dq.clone()),
+            limits,
         };
         let sim = SimSettings {
             duration: self.duration,

@@ -15,7 +15,7 @@ use crate::error::{check_finite as finite_all, Error};
 use crate::error_system::CostWeights;
 use crate::lie::Pose;
 use crate::robot::chain::SerialChain;
-use crate::robot::Planar2Params;
+use crate::robot::{LimitsSpec, Planar2Params};
 use crate::sim::{
     JointFriction, NoiseSpec, Occlusion, PixelsSpec, TargetMotion, Timing, VisionMode,
 };
@@ -25,6 +25,10 @@ use serde::{Deserialize, Serialize};
 /// Embedded scenarios: (name, TOML text).
 pub const EMBEDDED: &[(&str, &str)] = &[
     ("paper-sim", include_str!("../../scenarios/paper-sim.toml")),
+    (
+        "paper-sim-limits",
+        include_str!("../../scenarios/paper-sim-limits.toml"),
+    ),
     (
         "paper-experiment",
         include_str!("../../scenarios/paper-experiment.toml"),
@@ -123,6 +127,10 @@ pub struct ChainSpec {
         deserialize_with = "crate::strict::option_array"
     )]
     pub gravity: Option<[f64; 3]>,
+    /// Joint limits `[arm.limits]`, replacing the model's (DH `limits`, URDF `<limit>`) field
+    /// by field.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub limits: Option<LimitsSpec>,
 }
 
 impl ChainSpec {

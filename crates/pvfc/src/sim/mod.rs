@@ -55,7 +55,7 @@ mod settings;
 mod world;
 
 pub use record::{
-    integral_cost, EventCounts, Record, RecordSink, RunResult, RunStats, RunStatus,
+    integral_cost, EventCounts, LimitStats, Record, RecordSink, RunResult, RunStats, RunStatus,
     ENERGY_TOLERANCE, MAX_LOGGED_EVENTS,
 };
 pub use settings::{
@@ -72,7 +72,7 @@ use crate::error::Error;
 use crate::error_system::{energy, stage_cost, ErrorInput, ErrorState};
 use crate::lie::{error_vector, Pose};
 use crate::observer::{control_error, EstimationUpdate, VisualMotionObserver};
-use crate::robot::Manipulator;
+use crate::robot::{saturate_torque, Manipulator};
 use camera::{FrameOutcome, FrameSource};
 use nalgebra::{DVector, Vector6};
 use plant::rk4_step_with;
@@ -182,7 +182,11 @@ pub fn simulate_with(
     let mut e_e_held = Vector6::zeros();
     let mut tau = DVector::zeros(arm.dof());
     let mut records = Vec::new();
-    let mut stats = RunStats::default();
+    let mut stats = RunStats {
+        limits: LimitStats::new(&world.limits),
+        ..RunStats::default()
+    };
+    let mut tau_applied = DVector::zeros(arm.dof());
     let mut events = EventCounts::default();
     let mut bad_in_row = 0usize;
     let report_every = (total_steps / 200).max(1);
@@ -355,6 +359,13 @@ pub fn simulate_with(
                 };
                 tau = torque_law(arm, &q, &dq, &reference, &world.g_d, &e_c_held, &u_xi);
                 check_finite(t, "torque", tau.iter())?;
+                if cmd.saturate && saturate_torque(&world.limits, &mut tau) {
+                    stats.limits.servo_saturated_steps += 1;
+                }
+                stats.limits.add(&tau, &q, &dq);
+                // The actuators cannot exceed their effort limits (model §12).
+                tau_applied.copy_from(&tau);
+                saturate_torque(&world.limits, &mut tau_applied);
 
                 // Record the true state.
                 let g_wh = arm.forward_kinematics(&q);
@@ -401,12 +412,12 @@ pub fn simulate_with(
             }
             // Plant (with the plant's own friction, not in the controller's model) and observer.
             (q, dq) = match &world.friction {
-                None => rk4_step_with(arm, &q, &dq, h, |_| tau.clone()),
-                Some(fr) => rk4_step_with(arm, &q, &dq, h, |v| &tau + fr.torque(v)),
+                None => rk4_step_with(arm, &q, &dq, h, |_| tau_applied.clone()),
+                Some(fr) => rk4_step_with(arm, &q, &dq, h, |v| &tau_applied + fr.torque(v)),
             }
             .map_err(|e| match e {
                 // Inside an RK4 stage of a blown-up run M(q) is evaluated at non-finite q.
-                Error::SingularInertia if !tau.iter().chain(dq.iter()).all(|v| v.abs() < 1e12) => {
+                Error::SingularInertia if !tau_applied.iter().chain(dq.iter()).all(|v| v.abs() < 1e12) => {
                     Error::Diverged {
                         t,
                         what: "joint state".into(),

@@ -4,6 +4,7 @@
 
 use crate::error::Error;
 use crate::histogram::LogHistogram;
+use crate::robot::JointLimits;
 use nalgebra::{DVector, Vector6};
 
 /// One row of `trajectory.csv`, recorded at every servo step.
@@ -15,7 +16,8 @@ pub struct Record {
     pub q: DVector<f64>,
     /// Joint velocities.
     pub dq: DVector<f64>,
-    /// Applied torque.
+    /// Commanded torque (the torque law's output; the plant applies it clipped at the effort
+    /// limits, see [`LimitStats`]).
     pub tau: DVector<f64>,
     /// Actual control error `e(g_d⁻¹ g_ho)` from the true poses.
     pub e_r: Vector6<f64>,
@@ -126,6 +128,8 @@ pub struct RunStats {
     pub torque: Vec<LogHistogram>,
     /// Largest single-step increase of V (negative if V always fell).
     pub max_energy_increase: f64,
+    /// The arm's limits and how the run met them.
+    pub limits: LimitStats,
 }
 
 impl RunStats {
@@ -161,6 +165,73 @@ impl RunStats {
     /// 99th percentile of `|τ_i|` per joint (to within 0.1 %, see [`LogHistogram`]).
     pub fn p99_abs_torque(&self) -> Vec<f64> {
         self.torque.iter().map(|h| h.quantile(0.99)).collect()
+    }
+}
+
+/// How a run met the arm's limits (model §12), accumulated servo step by servo step:
+/// `summary.json` → `constraints`. "Commanded" is the torque law's output (after the servo's own
+/// saturation where the controller asked for it, [`Command::saturate`](crate::control::Command));
+/// the plant then clips it at τ̄ (an actuator cannot exceed it).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct LimitStats {
+    /// The limits in force, per joint.
+    pub limits: Vec<JointLimits>,
+    /// Servo steps seen.
+    pub servo_steps: usize,
+    /// Servo steps at which a commanded torque exceeded its limit (and the plant clipped it).
+    pub torque_clipped_steps: usize,
+    /// Largest amount by which a commanded torque exceeded its limit (N·m or N; 0 if never).
+    pub max_torque_excess: f64,
+    /// Servo steps at which the servo saturated the torque law on the controller's request
+    /// (a CLF fallback, or the passivity law with limits).
+    pub servo_saturated_steps: usize,
+    /// Per joint: the largest `|τ_commanded| / τ̄` (`null` without a torque limit).
+    pub torque_ratio: Vec<Option<f64>>,
+    /// Per joint: the largest `|q̇| / q̇̄` (`null` without a speed limit).
+    pub velocity_ratio: Vec<Option<f64>>,
+    /// Per joint: the largest distance outside `[q⁻, q⁺]` (0 inside; `null` without limits).
+    pub position_violation: Vec<Option<f64>>,
+}
+
+impl LimitStats {
+    /// Statistics against these limits (none seen yet).
+    pub fn new(limits: &[JointLimits]) -> Self {
+        let per = |has: &dyn Fn(&JointLimits) -> bool| -> Vec<Option<f64>> {
+            limits.iter().map(|l| has(l).then_some(0.0)).collect()
+        };
+        Self {
+            limits: limits.to_vec(),
+            torque_ratio: per(&|l| l.effort.is_some()),
+            velocity_ratio: per(&|l| l.velocity.is_some()),
+            position_violation: per(&|l| l.lower.is_some() || l.upper.is_some()),
+            ..Self::default()
+        }
+    }
+
+    /// Adds one servo step: the commanded torque and the joint state.
+    pub fn add(&mut self, tau: &DVector<f64>, q: &DVector<f64>, dq: &DVector<f64>) {
+        self.servo_steps += 1;
+        let mut clipped = false;
+        for (i, l) in self.limits.iter().enumerate() {
+            if let (Some(e), Some(r)) = (l.effort, self.torque_ratio[i].as_mut()) {
+                *r = r.max(tau[i].abs() / e);
+                if tau[i].abs() > e {
+                    clipped = true;
+                    self.max_torque_excess = self.max_torque_excess.max(tau[i].abs() - e);
+                }
+            }
+            if let (Some(v), Some(r)) = (l.velocity, self.velocity_ratio[i].as_mut()) {
+                *r = r.max(dq[i].abs() / v);
+            }
+            if let Some(r) = self.position_violation[i].as_mut() {
+                let below = l.lower.map_or(0.0, |lo| lo - q[i]);
+                let above = l.upper.map_or(0.0, |hi| q[i] - hi);
+                *r = r.max(below).max(above);
+            }
+        }
+        if clipped {
+            self.torque_clipped_steps += 1;
+        }
     }
 }
 

@@ -5,7 +5,7 @@
 use crate::camera::{Camera, Target};
 use crate::error::{check_finite as finite_all, Error};
 use crate::lie::Pose;
-use crate::robot::{Arm, Manipulator};
+use crate::robot::{Arm, JointLimits, Manipulator};
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 
@@ -34,6 +34,9 @@ pub struct World {
     pub q0: DVector<f64>,
     /// `q̇(0)`.
     pub dq0: DVector<f64>,
+    /// Joint limits of the arm (model §12), one entry per joint (the model's, with the
+    /// scenario's `[arm.limits]` in place): the plant saturates the torque at `effort`.
+    pub limits: Vec<JointLimits>,
 }
 
 /// A target path.

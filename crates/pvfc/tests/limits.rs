@@ -1,0 +1,248 @@
+//! Physical limits (model §12): the scenario table, the plant's saturation and its statistics,
+//! the receding-horizon controller that keeps the limits in closed loop, and its OCP's
+//! constraint derivatives against automatic differentiation.
+
+use pvfc::robot::{JointLimits, Manipulator};
+use pvfc::scenario::Scenario;
+use pvfc::sim::{simulate, RunResult};
+
+/// The goal of paper-sim: elbow-down `q* = (0.8190, −1.3277)` (model §11).
+const Q_STAR: [f64; 2] = [0.8190, -1.3277];
+
+fn limits_scenario() -> Scenario {
+    Scenario::load("paper-sim-limits").expect("embedded")
+}
+
+fn ratio(v: &[Option<f64>]) -> f64 {
+    v.iter().flatten().fold(0.0, |a: f64, b| a.max(*b))
+}
+
+/// The closed-loop properties the issue asks of every constrained run: converged to q* itself
+/// (no multiple of 2π), commanded torque within 1 % of τ̄, speed within 2 %, positions within
+/// 0.01 rad.
+fn assert_kept(label: &str, run: &RunResult, q_star: Option<&[f64]>) {
+    run.check().unwrap_or_else(|e| panic!("{label}: {e}"));
+    let l = &run.stats.limits;
+    let last = run.stats.last.as_ref().expect("records");
+    let torque = ratio(&l.torque_ratio);
+    let speed = ratio(&l.velocity_ratio);
+    let position = ratio(&l.position_violation);
+    println!(
+        "{label}: J_I(5 s) {:.6}, torque/τ̄ {torque:.4}, speed/limit {speed:.4}, position excess {position:.2e}, clipped steps {}, final q {:?}, ‖e_r‖ {:.2e}",
+        run.stats.integral_cost,
+        l.torque_clipped_steps,
+        last.q.as_slice(),
+        last.e_r.norm()
+    );
+    assert!(torque <= 1.01, "{label}: commanded torque {torque} × τ̄");
+    assert!(speed <= 1.02, "{label}: joint speed {speed} × limit");
+    assert!(position <= 0.01, "{label}: position {position} rad outside");
+    if let Some(q_star) = q_star {
+        let err = last
+            .q
+            .iter()
+            .zip(q_star)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-2, "{label}: final q {:?} is not q*", last.q);
+    }
+}
+
+#[test]
+fn the_limits_table_replaces_the_models_values_and_is_checked() {
+    let setup = limits_scenario().build().expect("valid");
+    assert_eq!(
+        setup.world.limits,
+        vec![
+            JointLimits {
+                lower: Some(-std::f64::consts::PI),
+                upper: Some(std::f64::consts::PI),
+                velocity: Some(3.0),
+                effort: Some(5.0),
+            },
+            JointLimits {
+                lower: Some(-2.6),
+                upper: Some(2.6),
+                velocity: Some(3.0),
+                effort: Some(2.5),
+            },
+        ]
+    );
+    // The UR5's limits come from its model; a table replaces one field and keeps the rest.
+    let ur5 = Scenario::load("ur5-3d").expect("embedded");
+    let ur5_limits = ur5.build().expect("valid").world.limits;
+    assert_eq!(ur5_limits[0].effort, Some(150.0));
+    assert_eq!(ur5_limits[5].velocity, Some(3.2));
+    let text = format!(
+        "{}\n[arm.limits]\ntorque = [100.0, 100.0, 100.0, 20.0, 20.0, 20.0]\n",
+        ur5.to_toml()
+    );
+    let l = Scenario::from_toml(&text, "test")
+        .expect("parses")
+        .build().expect("valid").world.limits;
+    assert_eq!(l[0].effort, Some(100.0));
+    assert_eq!(l[0].velocity, Some(3.15));
+
+    for (edit, field) in [
+        ("torque = [5.0, 2.5]", "torque = [5.0, 2.5, 1.0]"),
+        ("torque = [5.0, 2.5]", "torque = [5.0, -2.5]"),
+        ("velocity = [3.0, 3.0]", "velocity = [3.0, 0.0]"),
+        ("lower = [-3.141592653589793, -2.6]", "lower = [4.0, -2.6]"),
+        ("lower = [-3.141592653589793, -2.6]", "lower = [0.9, -2.6]"),
+    ] {
+        let original = Scenario::embedded_text("paper-sim-limits").expect("embedded");
+        let text = original.replace(edit, field);
+        assert_ne!(text, original, "{field}");
+        let err = Scenario::from_toml(&text, "test")
+            .and_then(|s| s.build())
+            .expect_err(field);
+        let msg = pvfc::error::report(&err);
+        assert!(
+            msg.contains("arm.limits") || msg.contains("initial.q"),
+            "{field}: {msg}"
+        );
+    }
+}
+
+#[test]
+fn the_passivity_law_saturated_at_the_limits_still_converges() {
+    let setup = limits_scenario().build().expect("valid");
+    let mut c = setup.passivity_controller();
+    let run = simulate(&setup.world, &setup.sim, &mut c).expect("runs");
+    let l = &run.stats.limits;
+    assert!(
+        l.servo_saturated_steps > 0,
+        "the passivity law exceeds τ̄ = (5, 2.5) on this start (8.8 N·m unconstrained)"
+    );
+    assert_eq!(l.torque_clipped_steps, 0, "the servo saturated every command");
+    assert_kept("passivity", &run, Some(&Q_STAR));
+}
+
+#[test]
+fn without_limits_the_controller_is_unchanged() {
+    let base = Scenario::load("paper-sim").expect("embedded");
+    let setup = base.build().expect("valid");
+    assert!(setup.world.limits.iter().all(|l| *l == JointLimits::default()));
+    let c = setup.rhc_controller().expect("builds");
+    assert!(!c.has_limits());
+    assert_eq!(c.solver().layout().state_dim(), 18);
+}
+
+/// The constrained receding-horizon law at Table 1's horizons (N = 20) and ρ ∈ {1, 5}: every
+/// run keeps the limits and reaches q* within 5 s.
+#[test]
+fn the_receding_horizon_law_keeps_the_limits_and_reaches_q_star() {
+    let runs: Vec<(f64, f64)> = [0.02, 0.1, 0.5, 1.0]
+        .into_iter()
+        .flat_map(|t| [(t, 1.0), (t, 5.0)])
+        .collect();
+    std::thread::scope(|s| {
+        let handles: Vec<_> = runs
+            .iter()
+            .map(|&(horizon, rho)| {
+                s.spawn(move || {
+                    let mut sc = limits_scenario();
+                    sc.rhc.horizon = horizon;
+                    sc.weights.rho = rho;
+                    let setup = sc.build().expect("valid");
+                    let mut c = setup.rhc_controller().expect("builds");
+                    assert!(c.has_limits());
+                    let run = simulate(&setup.world, &setup.sim, &mut c).expect("runs");
+                    let stats = c.stats();
+                    println!(
+                        "T = {horizon}, ρ = {rho}: fallbacks {}, max ‖F‖ {:.2e}, J_I(3 s) {:.6}",
+                        stats.fallbacks,
+                        stats.max_residual,
+                        run.integral_cost(3.0)
+                    );
+                    assert_kept(&format!("T = {horizon}, ρ = {rho}"), &run, Some(&Q_STAR));
+                })
+            })
+            .collect();
+        for h in handles {
+            h.join().expect("run");
+        }
+    });
+}
+
+/// The first update starts from the arm at rest: its torque is within the limits (the
+/// unconstrained law commands 82 N·m there).
+#[test]
+fn the_first_update_commands_no_torque_kick() {
+    let mut sc = limits_scenario();
+    sc.duration = 0.05;
+    let setup = sc.build().expect("valid");
+    let mut c = setup.rhc_controller().expect("builds");
+    let run = simulate(&setup.world, &setup.sim, &mut c).expect("runs");
+    let first = &run.records[0];
+    assert!(
+        first.tau[0].abs() <= 5.0 * 1.01 && first.tau[1].abs() <= 2.5 * 1.01,
+        "first torque {:?}",
+        first.tau.as_slice()
+    );
+}
+
+/// The fast model's constraints and their hand-written vector–Jacobian product against forward-
+/// mode AD of the same constraint functions: the planar arm, the UR5 (torque, speed, position)
+/// and the 7-joint Panda.
+#[test]
+fn constraint_derivatives_match_automatic_differentiation() {
+    for name in ["paper-sim-limits", "ur5-3d"] {
+        let setup = Scenario::load(name)
+            .expect("embedded")
+            .build()
+            .expect("valid");
+        let limits = pvfc::ocp::OcpLimits::new(
+            &setup.world.limits,
+            &setup.rhc.constraints,
+            setup.rhc.horizon / setup.rhc.steps as f64,
+        )
+        .expect("limits");
+        let err = pvfc::ocp::check_limit_derivatives(
+            &setup.world.arm,
+            &setup.world.g_d,
+            &setup.weights,
+            limits,
+            20,
+            7,
+        )
+        .expect("checks");
+        println!(
+            "{name}: max relative error {err:.2e} ({} joints)",
+            setup.world.arm.dof()
+        );
+        assert!(err < 1e-9, "{name}: {err}");
+    }
+    // The 7-joint Panda (redundant: minimum-norm J_b†) with its FCI limits.
+    let chain = pvfc::scenario::ChainSpec {
+        source: "panda".into(),
+        tool: None,
+        gravity: None,
+        limits: None,
+    }
+    .build()
+    .expect("panda");
+    let limits = chain.joint_limits();
+    assert!(limits.iter().all(|l| l.effort.is_some() && l.velocity.is_some()));
+    let setup = Scenario::load("ur5-3d")
+        .expect("embedded")
+        .build()
+        .expect("valid");
+    let weights = pvfc::error_system::CostWeights {
+        r: vec![0.1; 19],
+        ..setup.weights.clone()
+    };
+    let ocp_limits =
+        pvfc::ocp::OcpLimits::new(&limits, &Default::default(), 0.0025).expect("limits");
+    let err = pvfc::ocp::check_limit_derivatives(
+        &pvfc::robot::Arm::Chain(Box::new(chain)),
+        &setup.world.g_d,
+        &weights,
+        ocp_limits,
+        20,
+        11,
+    )
+    .expect("checks");
+    println!("panda: max relative error {err:.2e}");
+    assert!(err < 1e-9, "panda: {err}");
+}
