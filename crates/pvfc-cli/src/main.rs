@@ -563,6 +563,22 @@ fn print_run(
             setup.sim.lost_after_frames
         ));
     }
+    if let Some(c) = &summary.constraints {
+        let max = |v: &[Option<f64>]| v.iter().flatten().fold(0.0f64, |a, b| a.max(*b));
+        out(&format!(
+            "limits: commanded torque up to {:.3} × τ̄, speed up to {:.3} × limit, {:.2e} outside the position limits; servo saturated {} steps\n",
+            max(&c.torque_ratio),
+            max(&c.velocity_ratio),
+            max(&c.position_violation),
+            c.servo_saturated_steps
+        ))?;
+        if c.torque_clipped_steps > 0 {
+            warnings.push(format!(
+                "the commanded torque passed the effort limits on {} servo steps (by up to {:.3} N·m); the plant clipped it",
+                c.torque_clipped_steps, c.max_torque_excess
+            ));
+        }
+    }
     for w in warnings {
         warn(&format!("warning: {w}"));
     }

@@ -18,8 +18,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (t, r) = v.split_once(',')?;
         Some((t.parse::<f64>().ok()?, r.parse::<f64>().ok()?))
     });
+    let own = std::env::var("PVFC_OWN").is_ok();
     let settings: Vec<(f64, f64)> = match one {
         Some(s) => vec![s],
+        None if own => vec![(base.rhc.horizon, base.weights.rho)],
         None => [0.02, 0.1, 0.5, 1.0]
             .into_iter()
             .flat_map(|t| [(t, 1.0), (t, 5.0)])
@@ -36,6 +38,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
             if let Some(v) = env("PVFC_DELTA") {
                 s.rhc.constraints.relaxation = v;
+            }
+            if std::env::var("PVFC_ENABLE").is_ok() {
+                s.rhc.constraints.enabled = true;
+            }
+            if let Some(v) = env("PVFC_TOL") {
+                s.rhc.initial_solve.tolerance = v;
             }
             if let Some(v) = env("PVFC_KMAX") {
                 s.rhc.kmax = v as usize;
@@ -56,7 +64,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let st = c.stats();
                 if one.is_some() {
                     use pvfc::control::Controller;
-                    for line in c.report().fallback_log.iter().take(15) {
+                    for line in c.report().fallback_log.iter().take(6) {
                         println!("  {line}");
                     }
                 }

@@ -70,6 +70,14 @@ pub struct InitialSolveSettings {
     /// a run whose solver keeps failing.
     #[serde(default = "default_reinit_interval")]
     pub reinit_interval: f64,
+    /// `‖F‖` a run must reach (default [`INITIAL_SOLVE_TOLERANCE`]; a stiff barrier of the
+    /// limits may need a looser one, e.g. 1e-8).
+    #[serde(default = "default_tolerance")]
+    pub tolerance: f64,
+}
+
+fn default_tolerance() -> f64 {
+    INITIAL_SOLVE_TOLERANCE
 }
 
 fn default_reinit_max_sweeps() -> usize {
@@ -101,6 +109,7 @@ impl Default for InitialSolveSettings {
             require_minimum: false,
             reinit_max_sweeps: default_reinit_max_sweeps(),
             reinit_interval: default_reinit_interval(),
+            tolerance: default_tolerance(),
         }
     }
 }
@@ -110,6 +119,12 @@ impl InitialSolveSettings {
     pub fn validate(&self) -> Result<(), crate::Error> {
         use crate::Error;
         let field = |f: &str| format!("rhc.initial_solve.{f}");
+        if !(1e-14..=1e-4).contains(&self.tolerance) {
+            return Err(Error::invalid(
+                field("tolerance"),
+                format!("must be in [1e-14, 1e-4], got {}", self.tolerance),
+            ));
+        }
         if self.schedules.is_empty() || self.schedules.len() > MAX_SCHEDULES {
             return Err(Error::invalid(
                 field("schedules"),
@@ -163,7 +178,7 @@ impl InitialSolveSettings {
     pub fn options(&self) -> GlobalOptions {
         GlobalOptions {
             schedules: self.schedules.clone(),
-            tolerance: INITIAL_SOLVE_TOLERANCE,
+            tolerance: self.tolerance,
             max_sweeps: Some(self.max_sweeps),
             ..GlobalOptions::default()
         }

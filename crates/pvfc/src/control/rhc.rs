@@ -466,10 +466,11 @@ impl RhcController {
             g_ee: s.g_ee,
         });
         if self.layout.has_limits() {
-            // q⁻: the configuration one step Δτ back along the arm's motion, so that stage 0's
-            // (J_b†(q) − J_b†(q⁻)) a/Δτ is the J̇_b† term of q̈_d the servo will command.
+            // q̇_d⁻: the reference velocity in force, one step Δτ back along the arm's motion,
+            // so that stage 0's (d − q̇_d⁻)/Δτ includes the J̇_b† term the servo will command.
             let q_back = &s.q - &s.dq * self.step;
-            x[self.layout.dq_d_prev()].copy_from_slice(q_back.as_slice());
+            let back = reference_velocity(&self.arm, &q_back, &self.g_d, &s.u_c_applied)?;
+            x[self.layout.dq_d_prev()].copy_from_slice(back.as_slice());
         }
         Ok(x)
     }
@@ -528,8 +529,8 @@ impl RhcController {
             &s.e_c,
             &u_xi,
         );
-        let dtau = self.arm.mass_matrix(&s.q)
-            * reference_velocity(&self.arm, &s.q, &self.g_d, rate)?;
+        let dtau =
+            self.arm.mass_matrix(&s.q) * reference_velocity(&self.arm, &s.q, &self.g_d, rate)?;
         let mut alpha = 1.0f64;
         for ((lim, t0), dt) in self.limits.iter().zip(tau0.iter()).zip(dtau.iter()) {
             let Some(e) = lim.effort else { continue };
@@ -652,8 +653,8 @@ impl RhcController {
             Err(CgmresError::NotConverged { residual_norm, .. }) => {
                 self.stats.uncertified_solves += 1;
                 let detail = format!(
-                    "no run reached ‖F‖ < 1e-10 within {} sweeps (lowest ‖F‖ {residual_norm:.2e})",
-                    settings.max_sweeps
+                    "no run reached ‖F‖ < {:.0e} within {} sweeps (lowest ‖F‖ {residual_norm:.2e})",
+                    settings.tolerance, settings.max_sweeps
                 );
                 if settings.require_minimum {
                     return Err(Error::NotAMinimum {
@@ -667,7 +668,11 @@ impl RhcController {
                     .map_err(|e| Error::solver_in(what, e))?;
                 self.note(format!(
                     "t = {t:.4} s: warning: {what}: {detail}; C/GMRES starts from {}",
-                    if self.hold.is_some() { "the reference in force" } else { "the CLF law" }
+                    if self.hold.is_some() {
+                        "the reference in force"
+                    } else {
+                        "the CLF law"
+                    }
                 ));
                 Ok(None)
             }
@@ -693,7 +698,8 @@ impl Controller for RhcController {
         }
         if l.has_limits() {
             let g = self.arm.gravity_torque(&state.q);
-            self.solver.set_operating_point(state.q.as_slice(), g.as_slice());
+            self.solver
+                .set_operating_point(state.q.as_slice(), g.as_slice());
             let mut hold = self.clf_input(&x);
             hold[l.u_xi()].fill(0.0);
             hold[l.u_c()].copy_from_slice(state.u_c_applied.as_slice());
@@ -790,7 +796,13 @@ impl Controller for RhcController {
         let (u_c, u_c_rate) = match self.settings.u_c_hold {
             UcHold::Continuous => {
                 let next = u_c_solver + u_c_rate * self.period;
-                let rate = (next - state.u_c_applied) / self.period;
+                let rate = if l.has_limits() {
+                    // The OCP planned the change from the reference in force to u_c,0 over one
+                    // step Δτ (its reference acceleration, module `ocp::limits`): apply that.
+                    (u_c_solver - state.u_c_applied) / self.step
+                } else {
+                    (next - state.u_c_applied) / self.period
+                };
                 // With torque limits the ramp is slowed where its reference acceleration
                 // M J_b† Ad(g_d) u̇_c would take the torque past τ̄ (module `ocp::limits`); this
                 // keeps a fallback bumpless too.

@@ -6,17 +6,21 @@
 //! - torque `±τ_j/τ̄'_j − 1 ≤ 0`, with the predicted torque of the torque law (16) along the
 //!   prediction: `τ = J_bᵀ β + u_ξ + M(q) q̈_d + C(q, q̇) q̇_d + g(q)`, where `q̈_d` is the change
 //!   of the reference velocity `d = J_b† Ad(g_d) u_c` from the previous stage,
-//!   `q̈_d = (d − q̇_d⁻)/Δτ`. The OCP carries `q̇_d⁻` as a state (`x_{i+1}` holds `d_i`); at the
-//!   update it is the reference velocity in force one step `Δτ` back along the arm's motion, so
-//!   stage 0 sees the acceleration the continuous hold will command. `g(q)` is frozen at the
-//!   update's configuration over the horizon (the planar arm has none);
-//! - speed `±q̇_j/q̇̄'_j − 1 ≤ 0`, `q̇ = ξ + d` (mixed state–input);
+//!   `q̈_d = (d − q̇_d⁻)/Δτ` (it holds both the `J̇_b†` term and the change of `u_c`). The OCP
+//!   carries `q̇_d⁻` as a state (`x_{i+1}` holds `d_i`); at the update it is the reference in
+//!   force one step `Δτ` back along the arm's motion, and the controller ramps `u_c` from the
+//!   value in force to `u_c,0` over `Δτ`, so the torque it commands is the one stage 0 predicts.
+//!   `g(q)` is held at the update's configuration over the horizon (the planar arm has none);
+//! - speed `±q̇_j/q̇̄'_j − 1 ≤ 0` at both ends of the stage's reference ramp: `ξ + q̇_d⁻` and
+//!   `q̇ = ξ + d` (mixed state–input);
 //! - position `q_j − q⁺'_j ≤ 0`, `q⁻'_j − q_j ≤ 0` (pure state; in radians or metres).
 //!
 //! The primes are the limits tightened by [`ConstraintSettings::margin`]. The solver keeps them
-//! by its relaxed logarithmic barrier ([`cgmres::Barrier`]); the constraints do not enter the
-//! stage cost (23) or the terminal cost ρV (24), so Lemma 2 holds wherever no limit is active
-//! near the goal.
+//! by its relaxed logarithmic barrier ([`cgmres::Barrier`]) with a weight per stage of the
+//! discrete cost, recentred at the arm resting at the update's configuration
+//! ([`OcpLimits::set_operating_point`]) so that it does not move the closed loop's equilibrium.
+//! The constraints do not enter the stage cost (23) or the terminal cost ρV (24), so Lemma 2
+//! holds wherever no limit is active near the goal.
 
 use crate::error::Error;
 use crate::robot::JointLimits;
@@ -26,9 +30,9 @@ use cgmres::Barrier;
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ConstraintSettings {
-    /// Keep the limits in the OCP (default). `false`: the OCP plans without them and only the
-    /// plant's saturation acts.
-    #[serde(default = "yes")]
+    /// Keep the limits in the OCP. Default `false`: the OCP plans without them, the plant's
+    /// saturation acts and the summary reports the violations (`paper-sim-limits` turns it on).
+    #[serde(default)]
     pub enabled: bool,
     /// Fraction of the torque and speed limits the OCP keeps clear (0.05: it plans to 95 %).
     #[serde(default = "default_margin")]
@@ -44,9 +48,6 @@ pub struct ConstraintSettings {
     pub relaxation: f64,
 }
 
-fn yes() -> bool {
-    true
-}
 fn default_margin() -> f64 {
     0.05
 }
@@ -54,7 +55,7 @@ fn default_position_margin() -> f64 {
     0.02
 }
 fn default_weight() -> f64 {
-    1e-3
+    1e-4
 }
 fn default_relaxation() -> f64 {
     0.01
@@ -63,7 +64,7 @@ fn default_relaxation() -> f64 {
 impl Default for ConstraintSettings {
     fn default() -> Self {
         Self {
-            enabled: true,
+            enabled: false,
             margin: default_margin(),
             position_margin: default_position_margin(),
             weight: default_weight(),
@@ -125,8 +126,11 @@ impl ConstraintSettings {
 pub enum Quantity {
     /// The predicted joint torque τ_j.
     Torque,
-    /// The predicted joint velocity q̇_j.
+    /// The predicted joint velocity q̇_j = ξ_j + d_j at the end of the stage's reference ramp.
     Velocity,
+    /// The joint velocity ξ_j + q̇_d⁻_j at its start (the servo ramps the reference from
+    /// `q̇_d⁻` to `d` over the stage).
+    StartVelocity,
     /// The predicted joint position q_j.
     Position,
 }
@@ -191,6 +195,8 @@ impl OcpLimits {
                 let v = v * scale;
                 push(Quantity::Velocity, j, 1.0 / v, 1.0);
                 push(Quantity::Velocity, j, -1.0 / v, 1.0);
+                push(Quantity::StartVelocity, j, 1.0 / v, 1.0);
+                push(Quantity::StartVelocity, j, -1.0 / v, 1.0);
             }
             // A range narrower than twice the margin keeps its midpoint.
             let (lo, hi) = match (l.lower, l.upper) {
@@ -237,7 +243,7 @@ impl OcpLimits {
         for (c0, con) in self.centre.iter_mut().zip(&self.constraints) {
             let v = match con.quantity {
                 Quantity::Torque => g[con.joint],
-                Quantity::Velocity => 0.0,
+                Quantity::Velocity | Quantity::StartVelocity => 0.0,
                 Quantity::Position => q[con.joint],
             };
             *c0 = con.k * v - con.offset;

@@ -200,37 +200,26 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         }
     }
 
-    /// Offset of `q⁻` in the state.
+    /// Offset of `q̇_d⁻` in the state.
     const DELAY: usize = 2 * N + 14;
 
-    /// The reference velocity at the previous stage's configuration, `d⁻ = J_b†(q⁻) a`, and
-    /// what its reverse pass needs; `None` at a singular `q⁻`.
-    #[allow(clippy::type_complexity)]
-    fn previous_reference<S: Real>(
-        &self,
-        x: &[S],
-        a: &Vector6<S>,
-    ) -> Option<(A::Kinematics<S>, SMatrix<S, 6, N>, SVector<S, N>, Pinv<S, N>)> {
-        let q_prev = SVector::<S, N>::from_column_slice(&x[Self::DELAY..Self::DELAY + N]);
-        let kin = self.arm.kinematics(&q_prev);
-        let jb = self.arm.hand_jacobian(&kin);
-        let (d, pinv) = Pinv::apply(&jb, a)?;
-        Some((kin, jb, d, pinv))
+    /// `q̇_d⁻`, the previous stage's reference velocity (the state's last N entries).
+    fn previous_reference<S: Real>(x: &[S]) -> SVector<S, N> {
+        SVector::<S, N>::from_column_slice(&x[Self::DELAY..Self::DELAY + N])
     }
 
     /// The predicted torque of the torque law (16) at a stage (module [`super::limits`]):
-    /// `τ = J_bᵀβ + u_ξ + M(q) (d − J_b†(q⁻) a)/Δτ + C(q, q̇) d + g`; `None` at a singular `q⁻`.
+    /// `τ = J_bᵀβ + u_ξ + M(q) (d − q̇_d⁻)/Δτ + C(q, q̇) d + g`.
     fn predicted_torque<S: Real>(
         &self,
         f: &Forward<A, S, N>,
         x: &[S],
         lim: &OcpLimits,
-    ) -> Option<SVector<S, N>> {
-        let (_, _, d_prev, _) = self.previous_reference(x, &f.a)?;
-        let a_d = (f.d - d_prev) * c::<S>(1.0 / lim.step);
+    ) -> SVector<S, N> {
+        let a_d = (f.d - Self::previous_reference(x)) * c::<S>(1.0 / lim.step);
         let (c_d, _) = self.arm.coriolis_pass(&f.kin, &f.dq, &f.d);
         let g = SVector::<S, N>::from_iterator(lim.gravity.iter().map(|v| c::<S>(*v)));
-        Some(f.jb.transpose() * f.beta_ec + f.u.u_xi + self.arm.inertia(&f.kin) * a_d + c_d + g)
+        f.jb.transpose() * f.beta_ec + f.u.u_xi + self.arm.inertia(&f.kin) * a_d + c_d + g
     }
 
     /// The arm.
@@ -339,10 +328,10 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
             State::<S, N>::poses_mut(dx),
         );
         if let Some(lim) = &self.limits {
-            // q⁻ follows q one step behind: its rate is the backward difference.
+            // q̇_d⁻ follows d one step behind: its rate is the backward difference.
             let k = c::<S>(1.0 / lim.step);
             for i in 0..N {
-                dx[Self::DELAY + i] = (x[i] - x[Self::DELAY + i]) * k;
+                dx[Self::DELAY + i] = (f.d[i] - x[Self::DELAY + i]) * k;
             }
         }
     }
@@ -363,7 +352,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
             State::<S, N>::poses_mut(xn),
         );
         if self.limits.is_some() {
-            xn[Self::DELAY..Self::DELAY + N].copy_from_slice(&x[..N]);
+            xn[Self::DELAY..Self::DELAY + N].copy_from_slice(f.d.as_slice());
         }
     }
 
@@ -467,12 +456,14 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
             &mut b_qc,
         );
 
-        // q̇ = ξ + d, d = J_b† a, a = Ad(g_d) u_c; with limits q is also the next q⁻.
+        // q̇ = ξ + d, d = J_b† a, a = Ad(g_d) u_c; with limits d is also the next q̇_d⁻.
         b_xi += b_dq;
-        if self.limits.is_some() {
-            b_q += SVector::<f64, N>::from_column_slice(&lam[Self::DELAY..Self::DELAY + N]);
-        }
-        let (b_j_pinv, b_a) = f.pinv.vjp(&f.jb, &f.a, &f.d, &b_dq);
+        let b_d = if self.limits.is_some() {
+            b_dq + Self::previous_reference(lam)
+        } else {
+            b_dq
+        };
+        let (b_j_pinv, b_a) = f.pinv.vjp(&f.jb, &f.a, &f.d, &b_d);
         b_j += b_j_pinv;
         let b_uc = adjoint_transpose_apply(&self.g_d, &b_a);
         b_q += self.arm.jacobian_vjp(&f.kin, &f.jb, &b_j);
@@ -494,7 +485,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         }
         .write(gx);
         if self.limits.is_some() {
-            // q⁻ enters only the constraints (their share is added by the solver).
+            // q̇_d⁻ enters only the constraints (their share is added by the solver).
             gx[Self::DELAY..Self::DELAY + N].fill(0.0);
         }
         let inv_dt = 1.0 / dt;
@@ -562,17 +553,16 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
             return write_nan(out);
         };
         let tau = if lim.has_torque {
-            match self.predicted_torque(&f, x, lim) {
-                Some(t) => t,
-                None => return write_nan(out),
-            }
+            self.predicted_torque(&f, x, lim)
         } else {
             SVector::zeros()
         };
+        let d_prev = Self::previous_reference(x);
         for (o, con) in out.iter_mut().zip(&lim.constraints) {
             let v = match con.quantity {
                 Quantity::Torque => tau[con.joint],
                 Quantity::Velocity => f.dq[con.joint],
+                Quantity::StartVelocity => f.x.xi[con.joint] + d_prev[con.joint],
                 Quantity::Position => f.x.q[con.joint],
             };
             *o = v * c::<S>(con.k) - c::<S>(con.offset);
@@ -599,39 +589,39 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let mut b_tau = SVector::<f64, N>::zeros();
         let mut b_dq = SVector::<f64, N>::zeros();
         let mut b_q = SVector::<f64, N>::zeros();
+        let mut b_xi_start = SVector::<f64, N>::zeros();
         for (con, &wj) in lim.constraints.iter().zip(w) {
             let g = wj * con.k;
             match con.quantity {
                 Quantity::Torque => b_tau[con.joint] += g,
                 Quantity::Velocity => b_dq[con.joint] += g,
+                Quantity::StartVelocity => {
+                    // ξ + q̇_d⁻.
+                    b_xi_start[con.joint] += g;
+                }
                 Quantity::Position => b_q[con.joint] += g,
             }
         }
         let mut b_xi = SVector::<f64, N>::zeros();
         let mut b_d = SVector::<f64, N>::zeros();
         let mut b_j = SMatrix::<f64, 6, N>::zeros();
-        let mut b_a_prev = Vector6::<f64>::zeros();
+        for i in 0..N {
+            gx[Self::DELAY + i] += b_xi_start[i];
+        }
         if lim.has_torque {
-            // τ = J_bᵀβ + u_ξ + M a_d + C(q, q̇) d + g, a_d = (d − d⁻)/Δτ, d⁻ = J_b†(q⁻) a.
-            let Some((kin_p, jb_p, d_prev, pinv_p)) = self.previous_reference(x, &f.a) else {
-                return false;
-            };
-            let a_d = (f.d - d_prev) / lim.step;
+            // τ = J_bᵀβ + u_ξ + M a_d + C(q, q̇) d + g, a_d = (d − q̇_d⁻)/Δτ.
+            let a_d = (f.d - Self::previous_reference(x)) / lim.step;
             let (_, mut tape) = self.arm.coriolis_pass(&f.kin, &f.dq, &f.d);
-            let (sq, sv, sw) =
-                self.arm
-                    .dynamics_vjp(&f.kin, &mut tape, &f.dq, &f.d, &a_d, &b_tau);
+            let (sq, sv, sw) = self
+                .arm
+                .dynamics_vjp(&f.kin, &mut tape, &f.dq, &f.d, &a_d, &b_tau);
             b_q += sq;
             b_dq += sv;
             b_d += sw;
             let mb = self.arm.inertia(&f.kin) * b_tau / lim.step;
             b_d += mb;
-            // d⁻ = J_b†(q⁻) a with cotangent −mb.
-            let (b_jp, b_ap) = pinv_p.vjp(&jb_p, &f.a, &d_prev, &(-mb));
-            b_a_prev = b_ap;
-            let b_qp = self.arm.jacobian_vjp(&kin_p, &jb_p, &b_jp);
             for i in 0..N {
-                gx[Self::DELAY + i] += b_qp[i];
+                gx[Self::DELAY + i] -= mb[i];
             }
             b_j += f.beta_ec * b_tau.transpose();
             let b_ec = adjoint_inv_apply(&self.g_d, &(f.jb * b_tau));
@@ -653,11 +643,11 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
             }
         }
         // q̇ = ξ + d; d = J_b† a, a = Ad(g_d) u_c.
-        b_xi += b_dq;
+        b_xi += b_dq + b_xi_start;
         b_d += b_dq;
         let (b_j_pinv, b_a) = f.pinv.vjp(&f.jb, &f.a, &f.d, &b_d);
         b_j += b_j_pinv;
-        let b_uc = adjoint_transpose_apply(&self.g_d, &(b_a + b_a_prev));
+        let b_uc = adjoint_transpose_apply(&self.g_d, &b_a);
         b_q += self.arm.jacobian_vjp(&f.kin, &f.jb, &b_j);
         let l = super::layout::Layout::new(N);
         for (g, b) in gx[l.q()].iter_mut().zip(b_q.iter()) {

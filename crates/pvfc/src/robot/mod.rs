@@ -188,7 +188,8 @@ impl LimitsSpec {
     ) -> Result<Vec<JointLimits>, (String, String)> {
         let n = model.len();
         let mut out = model.to_vec();
-        let fields: [(&str, &Option<Vec<f64>>, fn(&mut JointLimits, f64)); 4] = [
+        type Setter = fn(&mut JointLimits, f64);
+        let fields: [(&str, &Option<Vec<f64>>, Setter); 4] = [
             ("torque", &self.torque, |l, v| l.effort = Some(v)),
             ("velocity", &self.velocity, |l, v| l.velocity = Some(v)),
             ("lower", &self.lower, |l, v| l.lower = Some(v)),

@@ -417,7 +417,9 @@ pub fn simulate_with(
             }
             .map_err(|e| match e {
                 // Inside an RK4 stage of a blown-up run M(q) is evaluated at non-finite q.
-                Error::SingularInertia if !tau_applied.iter().chain(dq.iter()).all(|v| v.abs() < 1e12) => {
+                Error::SingularInertia
+                    if !tau_applied.iter().chain(dq.iter()).all(|v| v.abs() < 1e12) =>
+                {
                     Error::Diverged {
                         t,
                         what: "joint state".into(),

@@ -1,7 +1,9 @@
-//! Studies: the paper's reproductions (Fig. 6, 7, Table 1; Fig. 9, 10, Table 2), the OCP solved
+//! Studies: the paper's reproductions (Fig. 6, 7, Table 1 and its constrained twin; Fig. 9, 10,
+//! Table 2), the OCP solved
 //! once (`pvfc solve`), and the figures of merit they and the tests share.
 
 pub mod metrics;
 pub mod paper_experiment;
 pub mod paper_sim;
+pub mod paper_sim_limits;
 pub mod solve;

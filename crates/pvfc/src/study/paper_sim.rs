@@ -160,7 +160,8 @@ pub struct PaperSimReport {
 }
 
 /// Runs the paper's §4.1 simulation study and writes `fig6.{png,svg}`, `fig7.{png,svg}`,
-/// `table1.csv` and `table1.md` into `opts.out`. `progress(done, total)` is called (from worker
+/// `table1.csv` and `table1.md` into `opts.out`, and the constrained table
+/// (`table1_limits.{csv,md}`, [`super::paper_sim_limits`]). `progress(done, total)` is called (from worker
 /// threads) as each run of the table finishes.
 ///
 /// A failed table run becomes a row with empty numbers and its error in `table1.md`; the
@@ -221,6 +222,9 @@ pub fn paper_sim(
     let md = table1_markdown(&base, &rows, &trends);
     std::fs::write(&md_path, md).map_err(|e| Error::output(&md_path, e))?;
     files.push(md_path);
+    // The same study with the arm's limits (model §12).
+    let (_, limit_files) = super::paper_sim_limits::paper_sim_limits(&opts.out, opts.quick, &rows)?;
+    files.extend(limit_files);
 
     let (Some(rhc), Some(passivity)) = (rhc_records, passivity_records) else {
         return Err(Error::invalid(
