@@ -192,11 +192,12 @@ fn bench_closed_loop(c: &mut Criterion) {
     g.finish();
 }
 
+/// `puma-3d` planning without its joint ranges (the figures before and after the restructuring
+/// compare this OCP).
 fn puma() -> Setup {
-    Scenario::load("puma-3d")
-        .expect("embedded scenario")
-        .build()
-        .expect("valid")
+    let mut s = Scenario::load("puma-3d").expect("embedded scenario");
+    s.rhc.constraints.enabled = false;
+    s.build().expect("valid")
 }
 
 fn puma_settings(setup: &Setup) -> Settings {
@@ -310,5 +311,79 @@ fn bench_chains(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench, bench_closed_loop, bench_chains);
+/// Records the solver states of a closed-loop run and the solution after the first update.
+struct StateRecorder {
+    inner: RhcController,
+    states: Vec<Vec<f64>>,
+    q: Vec<Vec<f64>>,
+    first: Option<Vec<f64>>,
+}
+
+impl Controller for StateRecorder {
+    fn name(&self) -> &str {
+        "recorder"
+    }
+    fn update(&mut self, state: &VisualLoopState) -> Result<Command, pvfc::Error> {
+        self.states.push(self.inner.solver_state(state)?);
+        self.q.push(state.q.iter().copied().collect());
+        let c = self.inner.update(state);
+        if self.first.is_none() {
+            self.first = Some(self.inner.solver().solution().to_vec());
+        }
+        c
+    }
+}
+
+/// The paper OCP keeping `paper-sim-limits`' limits (model §12; 20 states, 14 inputs, 12 stage
+/// constraints) against the same OCP without them, each replaying its own first second of
+/// closed loop (the transient, where the limits are active) from its own initial solve.
+fn bench_limits(c: &mut Criterion) {
+    let mut g = c.benchmark_group("rhc_update_limits");
+    g.measurement_time(Duration::from_secs(5)).sample_size(20);
+    for (limits, k_max) in [(true, 10), (true, 20), (false, 10), (false, 20)] {
+        let mut sc = Scenario::load("paper-sim-limits").expect("embedded scenario");
+        sc.duration = 1.0;
+        sc.rhc.kmax = k_max;
+        sc.rhc.constraints.enabled = limits;
+        let setup = sc.build().expect("valid");
+        let mut rec = StateRecorder {
+            inner: setup.rhc_controller().expect("valid"),
+            states: Vec::new(),
+            q: Vec::new(),
+            first: None,
+        };
+        pvfc::simulate(&setup.world, &setup.sim, &mut rec).expect("runs");
+        let (states, qs, first) = (rec.states, rec.q, rec.first.expect("an update"));
+        let name = format!(
+            "paper_{}_T0.02_N20_kmax{k_max}_1s_replay_per_update",
+            if limits { "limits" } else { "no_limits" }
+        );
+        g.bench_function(name, |b| {
+            b.iter_custom(|iters| {
+                let mut total = Duration::ZERO;
+                let mut done = 0u64;
+                while done < iters {
+                    let mut ctl = setup.rhc_controller().expect("valid");
+                    let solver = ctl.solver_mut();
+                    solver.set_solution(&first).expect("solution");
+                    for (k, (x, q)) in states.iter().zip(&qs).enumerate().skip(1) {
+                        if done == iters {
+                            break;
+                        }
+                        solver.set_operating_point(q, &[0.0, 0.0]);
+                        let start = std::time::Instant::now();
+                        // A diverged update is part of the closed loop too (it fell back).
+                        let _ = black_box(solver.update(k as f64 * 1e-3, black_box(x)));
+                        total += start.elapsed();
+                        done += 1;
+                    }
+                }
+                total
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench, bench_closed_loop, bench_chains, bench_limits);
 criterion_main!(benches);

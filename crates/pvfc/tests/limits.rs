@@ -28,7 +28,7 @@ fn assert_kept(label: &str, run: &RunResult, q_star: Option<&[f64]>) {
     let speed = ratio(&l.velocity_ratio);
     let position = ratio(&l.position_violation);
     println!(
-        "{label}: J_I(5 s) {:.6}, torque/τ̄ {torque:.4}, speed/limit {speed:.4}, position excess {position:.2e}, clipped steps {}, final q {:?}, ‖e_r‖ {:.2e}",
+        "{label}: J_I(run) {:.6}, torque/τ̄ {torque:.4}, speed/limit {speed:.4}, position excess {position:.2e}, clipped steps {}, final q {:?}, ‖e_r‖ {:.2e}",
         run.stats.integral_cost,
         l.torque_clipped_steps,
         last.q.as_slice(),
@@ -283,4 +283,43 @@ fn constraint_derivatives_match_automatic_differentiation() {
     .expect("checks");
     println!("panda: max relative error {err:.2e}");
     assert!(err < 1e-9, "panda: {err}");
+}
+
+/// The 6-joint scenarios keep their arms' limits (UR5: torque, speed and range from its URDF;
+/// PUMA 560: joint ranges) and converge; planning without them, the UR5's plan drives its joints
+/// past the speed limit and its wrist past 28 N·m.
+#[test]
+fn the_6_joint_arms_keep_their_limits() {
+    std::thread::scope(|s| {
+        let handles: Vec<_> = ["ur5-3d", "puma-3d"]
+            .into_iter()
+            .map(|name| {
+                s.spawn(move || {
+                    let setup = Scenario::load(name)
+                        .expect("embedded")
+                        .build()
+                        .expect("valid");
+                    let mut c = setup.rhc_controller().expect("builds");
+                    assert!(c.has_limits(), "{name}");
+                    let run = simulate(&setup.world, &setup.sim, &mut c).expect("runs");
+                    assert_kept(name, &run, None);
+                    let e = run.stats.last.as_ref().expect("records").e_r.norm();
+                    assert!(e < 1e-4, "{name}: final ‖e_r‖ {e}");
+                    assert_eq!(c.stats().fallbacks, 0, "{name}");
+                })
+            })
+            .collect();
+        for h in handles {
+            h.join().expect("run");
+        }
+    });
+    // Without the limits in the OCP the UR5 passes them (the plant clips the torque).
+    let mut sc = Scenario::load("ur5-3d").expect("embedded");
+    sc.rhc.constraints.enabled = false;
+    let setup = sc.build().expect("valid");
+    let mut c = setup.rhc_controller().expect("builds");
+    assert!(!c.has_limits());
+    let run = simulate(&setup.world, &setup.sim, &mut c).expect("runs");
+    let l = &run.stats.limits;
+    assert!(ratio(&l.velocity_ratio) > 1.2 && l.torque_clipped_steps > 0);
 }
