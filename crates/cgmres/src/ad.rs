@@ -302,6 +302,18 @@ pub(crate) fn terminal_gradient<P: OcpProblem>(
     }
 }
 
+/// `DimensionMismatch` for the first `(what, length, expected)` that differs.
+fn check_lengths(items: [(&'static str, usize, usize); 3]) -> Result<(), CgmresError> {
+    match items.into_iter().find(|(_, len, expected)| len != expected) {
+        Some((what, got, expected)) => Err(CgmresError::DimensionMismatch {
+            what,
+            expected,
+            got,
+        }),
+        None => Ok(()),
+    }
+}
+
 /// One point at which [`check_derivatives`] compares the hand-written path with AD.
 #[derive(Clone, Copy, Debug)]
 pub struct DerivativePoint<'a> {
@@ -358,19 +370,11 @@ pub fn check_derivatives<P: OcpProblem>(
         terminal_max_error: None,
     };
     for p in points {
-        for (what, len, expected) in [
+        check_lengths([
             ("x", p.x.len(), nx),
             ("u", p.u.len(), nu),
             ("lambda_next", p.lambda_next.len(), nx),
-        ] {
-            if len != expected {
-                return Err(CgmresError::DimensionMismatch {
-                    what,
-                    expected,
-                    got: len,
-                });
-            }
-        }
+        ])?;
         if !(p.dt >= 0.0 && p.dt.is_finite()) {
             return Err(CgmresError::InvalidSetting {
                 name: "dt",
@@ -436,19 +440,11 @@ pub fn check_constraint_derivatives<P: OcpProblem>(
         (vec![0.0; nx], vec![0.0; nu], vec![0.0; nx], vec![0.0; nu]);
     let mut out: Option<f64> = None;
     for p in points {
-        for (what, len, expected) in [
+        check_lengths([
             ("x", p.x.len(), nx),
             ("u", p.u.len(), nu),
             ("weights", p.weights.len(), nc),
-        ] {
-            if len != expected {
-                return Err(CgmresError::DimensionMismatch {
-                    what,
-                    expected,
-                    got: len,
-                });
-            }
-        }
+        ])?;
         // Offsets 1, 2, … so that adding is distinguished from overwriting.
         hx.iter_mut()
             .enumerate()

@@ -45,6 +45,26 @@ pub(crate) fn add_bound_terms(bounds: &[InputBound], nu: usize, z: &[f64], f: &m
     }
 }
 
+/// One stage's `∂s/∂x` and `(∂s/∂u)/Δτ` of the effective stage `l̃` (barrier terms
+/// included): the stage gradient (hand-written or AD), then the constraints' share.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn stage_gradients<P: OcpProblem>(
+    p: &P,
+    ad: &mut AdScratch,
+    cons: &mut Constraints,
+    t: f64,
+    x: &[f64],
+    u: &[f64],
+    dt: f64,
+    lam: &[f64],
+    gx: &mut [f64],
+    gu: &mut [f64],
+) {
+    stage_gradient(p, ad, t, x, u, dt, lam, gx, gu);
+    cons.add_stage(p, ad, t, x, u, dt, gx, gu);
+}
+
 impl<P: OcpProblem> Core<P> {
     pub(crate) fn new(p: P, settings: Settings, bounds: Vec<InputBound>) -> Self {
         let nx = p.state_dim();
@@ -125,24 +145,15 @@ impl<P: OcpProblem> Core<P> {
             let lnext = &tail[..nx];
             let zi = &u[i * nz..(i + 1) * nz];
             let fi = &mut f[i * nz..(i + 1) * nz];
-            stage_gradient(
+            stage_gradients(
                 &self.p,
                 &mut self.ad,
+                &mut self.cons,
                 t + i as f64 * dt,
                 &xs[i * nx..(i + 1) * nx],
                 &zi[..nu],
                 dt,
                 lnext,
-                li,
-                &mut fi[..nu],
-            );
-            self.cons.add_stage(
-                &self.p,
-                &mut self.ad,
-                t + i as f64 * dt,
-                &xs[i * nx..(i + 1) * nx],
-                &zi[..nu],
-                dt,
                 li,
                 &mut fi[..nu],
             );
@@ -191,24 +202,15 @@ impl<P: OcpProblem> Core<P> {
                 *r = a - b;
             }
             let fi = &mut f[i * nz..(i + 1) * nz];
-            stage_gradient(
+            stage_gradients(
                 &self.p,
                 &mut self.ad,
+                &mut self.cons,
                 ti,
                 xi,
                 &zi[..nu],
                 dt,
                 &ls_ms[i * nx..(i + 1) * nx],
-                &mut self.gx,
-                &mut fi[..nu],
-            );
-            self.cons.add_stage(
-                &self.p,
-                &mut self.ad,
-                ti,
-                xi,
-                &zi[..nu],
-                dt,
                 &mut self.gx,
                 &mut fi[..nu],
             );
@@ -246,24 +248,15 @@ impl<P: OcpProblem> Core<P> {
     pub(crate) fn zero_horizon_block(&mut self, z: &[f64], x0: &[f64], t: f64, f: &mut [f64]) {
         let nu = self.nu;
         terminal_gradient(&self.p, &mut self.ad, t, x0, &mut self.xtmp);
-        stage_gradient(
+        stage_gradients(
             &self.p,
             &mut self.ad,
+            &mut self.cons,
             t,
             x0,
             &z[..nu],
             0.0,
             &self.xtmp,
-            &mut self.gx,
-            &mut f[..nu],
-        );
-        self.cons.add_stage(
-            &self.p,
-            &mut self.ad,
-            t,
-            x0,
-            &z[..nu],
-            0.0,
             &mut self.gx,
             &mut f[..nu],
         );

@@ -385,5 +385,11 @@ fn bench_limits(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench, bench_closed_loop, bench_chains, bench_limits);
+criterion_group!(
+    benches,
+    bench,
+    bench_closed_loop,
+    bench_chains,
+    bench_limits
+);
 criterion_main!(benches);
