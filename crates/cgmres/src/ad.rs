@@ -95,15 +95,7 @@ impl<const K: usize> DualBuf<K> {
             for (o, &l) in self.out.iter().zip(lam) {
                 s += *o * l;
             }
-            let e = s.eps.unwrap_generic(Const::<K>, U1);
-            for k in 0..K.min(n - c) {
-                let d = c + k;
-                if d < nx {
-                    gx[d] = e[k];
-                } else {
-                    gu[d - nx] = e[k] / dt;
-                }
-            }
+            scatter(&s, c, nx, n, dt, gx, gu);
             c += K;
         }
     }
@@ -131,15 +123,7 @@ impl<const K: usize> DualBuf<K> {
             for (cj, &wj) in self.c.iter().zip(w) {
                 s += *cj * wj;
             }
-            let e = s.eps.unwrap_generic(Const::<K>, U1);
-            for k in 0..K.min(n - c) {
-                let d = c + k;
-                if d < nx {
-                    gx[d] = e[k];
-                } else {
-                    gu[d - nx] = e[k];
-                }
-            }
+            scatter(&s, c, nx, n, 1.0, gx, gu);
             c += K;
         }
     }
@@ -181,6 +165,29 @@ macro_rules! dispatch {
             Chunk::K16($b) => $e,
         }
     };
+}
+
+/// Writes the derivative part of `s` for the chunk of variables starting at `c` (of `n`: the
+/// `nx` states, then the inputs) into `gx` and, divided by `u_div`, into `gu`.
+#[inline]
+fn scatter<const K: usize>(
+    s: &DualSVec64<K>,
+    c: usize,
+    nx: usize,
+    n: usize,
+    u_div: f64,
+    gx: &mut [f64],
+    gu: &mut [f64],
+) {
+    let e = s.eps.unwrap_generic(Const::<K>, U1);
+    for k in 0..K.min(n - c) {
+        let d = c + k;
+        if d < nx {
+            gx[d] = e[k];
+        } else {
+            gu[d - nx] = e[k] / u_div;
+        }
+    }
 }
 
 /// AD workspace: the chunk width is the smallest of {2, 4, 6, 8, 12, 16} covering `n_x + n_u`,

@@ -214,20 +214,8 @@ fn run<P: OcpProblem>(
     let sweeps0 = obj.sweeps;
     let mut u = start.to_vec();
     let mut rep = RunReport {
-        start: index,
-        continuation_stages: k_stages,
-        cost: f64::NAN,
-        residual_norm: f64::NAN,
-        min_eigenvalue: None,
-        is_minimum: false,
-        descent_steps: 0,
-        iterations: 0,
-        cg_iterations: 0,
-        escapes: 0,
         stop: None,
-        error: None,
-        sweeps: SweepCount::default(),
-        elapsed: Duration::ZERO,
+        ..skipped(index, k_stages)
     };
     let mut finished = None;
     for k in 1..=k_stages {
