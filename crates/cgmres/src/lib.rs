@@ -34,7 +34,9 @@
 //!
 //! the relaxed barrier (Hauser–Saccon; Feller–Ebenbauer, k = 2) on the slack `z = −c`, C² and
 //! finite for every z, so an infeasible start or predicted trajectory is finite ([`Barrier`]:
-//! `μ` = `weight`, `δ` = `relaxation`). With `ν_j = `[`Barrier::derivative`]`(c_j) ≥ 0`:
+//! `μ` = `weight`, `δ` = `relaxation`). With a finite `activation` slack `a` the logarithm is
+//! replaced by `−ln(z/a) + (z/a − 1) − ½(z/a − 1)²`, exactly zero (with its slope and curvature)
+//! for `z ≥ a`: constraints far from their bounds then add neither cost nor stiffness. With `ν_j = `[`Barrier::derivative`]`(c_j) ≥ 0`:
 //! - `J_d` gains `Σ_i μ Σ_j β_δ(−c_j) Δτ`;
 //! - the costate `λ_i` gains `Δτ Σ_j ν_j (∂c_j/∂x)ᵀ`, `F_i` gains `Σ_j ν_j (∂c_j/∂u)ᵀ`
 //!   (vector–Jacobian products from [`OcpProblem::constraint_vjp`] or forward-mode AD; check a
@@ -77,7 +79,9 @@
 //!     fn constraints<S: Real>(&self, _t: S, _x: &[S], u: &[S], c: &mut [S]) {
 //!         c[0] = -u[0] - 0.5;
 //!     }
-//!     fn barrier(&self) -> Barrier { Barrier { weight: 1e-3, relaxation: 1e-4 } }
+//!     fn barrier(&self) -> Barrier {
+//!         Barrier { weight: 1e-3, relaxation: 1e-4, activation: f64::INFINITY }
+//!     }
 //! }
 //!
 //! # fn main() -> Result<(), cgmres::CgmresError> {

@@ -31,81 +31,120 @@ pub struct InputBound {
 
 /// Parameters of the relaxed logarithmic barrier.
 ///
-/// A constraint `c ≤ 0` enters the stage cost as `μ β_δ(−c)` on the slack `z = −c`, with the
-/// relaxed barrier (Hauser–Saccon; Feller–Ebenbauer, order k = 2)
+/// A constraint `c ≤ 0` enters the stage cost as `μ β(−c)` on the slack `z = −c`. The classical
+/// relaxed barrier (Hauser–Saccon; Feller–Ebenbauer, order k = 2; `activation = ∞`) is
 ///
-/// `β_δ(z) = −ln z` for `z > δ`, `β_δ(z) = ½[((z − 2δ)/δ)² − 1] − ln δ` for `z ≤ δ`:
+/// `β(z) = −ln z` for `z > δ`, `β(z) = ½[((z − 2δ)/δ)² − 1] − ln δ` for `z ≤ δ`
 ///
-/// C² at `z = δ` and finite for every z, so an infeasible start or predicted trajectory has a
-/// finite cost and gradient. The implied multiplier is `ν = d(μβ_δ(−c))/dc = −μβ'_δ(z) ≥ 0`:
-/// `ν = μ/z` (complementarity `νz = μ`) for `z > δ`, `ν = μ(2δ − z)/δ²` for `z ≤ δ`.
+/// (the second-order Taylor extension of `−ln z` at δ): C² at `z = δ` and finite for every z, so
+/// an infeasible start or predicted trajectory has a finite cost and gradient.
+///
+/// With a finite activation slack `a > δ` the logarithm is replaced by one that is *exactly zero*
+/// with zero slope and curvature for `z ≥ a`:
+///
+/// `β(z) = −ln(z/a) + (z/a − 1) − ½(z/a − 1)²` for `δ < z < a`, `0` for `z ≥ a`,
+///
+/// with the same second-order extension below δ. Its slope is `β'(z) = −(a − z)²/(a² z)` and its
+/// curvature `1/z² − 1/a²` (both 0 at `z = a`, so β is C² there), and near the bound it behaves
+/// like `−ln z`. A constraint farther than `a` from its bound then costs nothing at all: the
+/// barrier adds no stiffness (no extra "input weight") to a problem whose constraints are
+/// inactive, and does not move its optimum.
+///
+/// The implied multiplier is `ν = d(μβ(−c))/dc = −μβ'(z) ≥ 0`: `ν = μ/z` (classical; `νz = μ`)
+/// or `μ(a − z)²/(a² z)` (activated) for `z > δ`, linear in z below δ.
 ///
 /// The solution is the barrier problem's: interior (`z > 0`) and within O(μ) of the
 /// hard-constrained optimum while every slack stays above δ; a constraint whose multiplier would
-/// exceed `2μ/δ` is violated (its slack goes below 0 inside the quadratic extension), so δ must
-/// be small against `μ/ν` where the constraint is active.
+/// exceed `−μβ'(0)` (`2μ/δ` for the classical barrier) is violated (its slack goes below 0 inside
+/// the quadratic extension), so δ must be small against `μ/ν` where the constraint is active.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Barrier {
     /// Weight `μ > 0`.
     pub weight: f64,
     /// Relaxation `δ > 0`: the slack below which the logarithm is replaced by the quadratic.
     pub relaxation: f64,
+    /// Activation slack `a > δ` beyond which the barrier is exactly zero; `f64::INFINITY` (the
+    /// default) for the classical barrier `−ln z`, active everywhere.
+    pub activation: f64,
 }
 
 impl Default for Barrier {
-    /// `μ = 10⁻³`, `δ = 0.05`: soft — a constraint whose multiplier would exceed
-    /// `2μ/δ = 0.04` is pushed past its bound; choose μ and δ for the problem's scale.
+    /// `μ = 10⁻³`, `δ = 0.05`, classical (`a = ∞`): soft — a constraint whose multiplier would
+    /// exceed `2μ/δ = 0.04` is pushed past its bound; choose μ and δ for the problem's scale.
     fn default() -> Self {
         Self {
             weight: 1e-3,
             relaxation: 0.05,
+            activation: f64::INFINITY,
         }
     }
 }
 
 impl Barrier {
-    /// `μ β_δ(−c)`.
+    /// The unweighted barrier's value, slope and curvature `(β, β', β'')` at a slack `z > 0`
+    /// of the logarithmic branch (`z > δ`).
+    #[inline]
+    fn log_branch(&self, z: f64) -> (f64, f64, f64) {
+        let a = self.activation;
+        if a.is_infinite() {
+            (-z.ln(), -1.0 / z, 1.0 / (z * z))
+        } else if z >= a {
+            (0.0, 0.0, 0.0)
+        } else {
+            let s = z / a - 1.0;
+            (
+                -(z / a).ln() + s - 0.5 * s * s,
+                -(a - z) * (a - z) / (a * a * z),
+                1.0 / (z * z) - 1.0 / (a * a),
+            )
+        }
+    }
+
+    /// `μ β(−c)`.
     #[inline]
     pub fn value(&self, c: f64) -> f64 {
         self.generic(c)
     }
 
-    /// `d/dc [μ β_δ(−c)] = −μ β'_δ(z)`, `z = −c`: the multiplier `ν ≥ 0` (`μ/z` for `z > δ`,
-    /// `μ(2δ − z)/δ²` for `z ≤ δ`).
+    /// `d/dc [μ β(−c)] = −μ β'(z)`, `z = −c`: the multiplier `ν ≥ 0`.
     #[inline]
     pub fn derivative(&self, c: f64) -> f64 {
         let (mu, d) = (self.weight, self.relaxation);
         let z = -c;
         if z > d {
-            mu / z
+            -mu * self.log_branch(z).1
         } else {
-            mu * (2.0 * d - z) / (d * d)
+            let (_, b1, b2) = self.log_branch(d);
+            -mu * (b1 + b2 * (z - d))
         }
     }
 
-    /// `d²/dc² [μ β_δ(−c)] = μ β''_δ(z)`: `μ/z²` for `z > δ`, `μ/δ²` for `z ≤ δ`.
+    /// `d²/dc² [μ β(−c)] = μ β''(z)` (constant `μβ''(δ)` for `z ≤ δ`).
     #[inline]
     pub fn second_derivative(&self, c: f64) -> f64 {
-        let (mu, d) = (self.weight, self.relaxation);
         let z = -c;
-        if z > d {
-            mu / (z * z)
-        } else {
-            mu / (d * d)
-        }
+        self.weight * self.log_branch(z.max(self.relaxation)).2
     }
 
-    /// `μ β_δ(−c)` over any [`Real`] scalar (the branch is chosen on the real part), e.g. to
+    /// `μ β(−c)` over any [`Real`] scalar (the branch is chosen on the real part), e.g. to
     /// write the effective stage cost `l̃` generically.
     #[inline]
     pub fn generic<S: Real>(&self, c: S) -> S {
-        let (mu, d) = (self.weight, self.relaxation);
+        let (mu, d, a) = (self.weight, self.relaxation, self.activation);
         let z = -c;
         if z.re() > d {
-            -z.ln() * mu
+            if a.is_infinite() {
+                -z.ln() * mu
+            } else if z.re() >= a {
+                S::from(0.0)
+            } else {
+                let s = z / a - 1.0;
+                (-(z / a).ln() + s - s * s * 0.5) * mu
+            }
         } else {
-            let r = (z - 2.0 * d) / d;
-            (r * r - S::from(1.0)) * (0.5 * mu) - S::from(mu * d.ln())
+            let (b0, b1, b2) = self.log_branch(d);
+            let h = z - d;
+            (h * h * (0.5 * b2) + h * b1 + b0) * mu
         }
     }
 }
@@ -251,6 +290,7 @@ mod tests {
         let b = Barrier {
             weight: 0.3,
             relaxation: 0.1,
+            ..Barrier::default()
         };
         // C² at z = δ (c = −δ): value, first and second derivative continuous.
         let (lo, hi) = (-0.1 - 1e-12, -0.1 + 1e-12);
@@ -263,6 +303,58 @@ mod tests {
             assert!((d.re - b.value(c)).abs() < 1e-14, "value at {c}");
             assert!((d.eps - b.derivative(c)).abs() < 1e-12, "derivative at {c}");
             assert!(b.derivative(c) > 0.0 && b.value(c).is_finite());
+            let h = 1e-6;
+            let fd = (b.derivative(c + h) - b.derivative(c - h)) / (2.0 * h);
+            let s = b.second_derivative(c);
+            assert!(
+                (fd - s).abs() < 1e-5 * s.max(1.0),
+                "second derivative at {c}: {fd} {s}"
+            );
+        }
+    }
+
+    #[test]
+    fn activated_barrier_is_c2_zero_beyond_its_activation_and_matches_ad() {
+        let b = Barrier {
+            weight: 0.3,
+            relaxation: 0.05,
+            activation: 0.5,
+        };
+        // C² at both joints, z = δ (c = −δ) and z = a (c = −a).
+        for joint in [-0.05, -0.5] {
+            let (lo, hi) = (joint - 1e-11, joint + 1e-11);
+            assert!((b.value(lo) - b.value(hi)).abs() < 1e-9, "value at {joint}");
+            assert!(
+                (b.derivative(lo) - b.derivative(hi)).abs() < 1e-7,
+                "slope at {joint}"
+            );
+            assert!(
+                (b.second_derivative(lo) - b.second_derivative(hi)).abs() < 1e-5,
+                "curvature at {joint}"
+            );
+        }
+        // Exactly zero, flat and without curvature at and beyond the activation slack.
+        for c in [-0.5, -0.7, -3.0] {
+            assert_eq!(b.value(c), 0.0);
+            assert_eq!(b.derivative(c), 0.0);
+            assert_eq!(b.second_derivative(c), 0.0);
+        }
+        // A barrier: positive, growing like −μ ln z towards the bound, convex everywhere.
+        let classical = Barrier {
+            activation: f64::INFINITY,
+            ..b
+        };
+        let (near, nearer) = (b.value(-1e-1), b.value(-6e-2));
+        assert!(nearer > near && near > 0.0);
+        assert!((b.derivative(-0.06) / classical.derivative(-0.06) - 0.77).abs() < 0.01);
+        for &c in &[-0.49, -0.3, -0.1, -0.0500001, -0.03, 0.0, 0.2, 2.0] {
+            assert!(
+                b.derivative(c) > 0.0 && b.second_derivative(c) > 0.0,
+                "at {c}"
+            );
+            let d = b.generic(Dual64::from(c).derivative());
+            assert!((d.re - b.value(c)).abs() < 1e-14, "value at {c}");
+            assert!((d.eps - b.derivative(c)).abs() < 1e-11, "derivative at {c}");
             let h = 1e-6;
             let fd = (b.derivative(c + h) - b.derivative(c - h)) / (2.0 * h);
             let s = b.second_derivative(c);

@@ -101,8 +101,9 @@ impl<P: OcpProblem> Cgmres<P> {
     /// constraint, `μ = r_v/(2v) > 0`). Call [`initialise`](Cgmres::initialise) next.
     ///
     /// Reads the input bounds, the constraint dimension and the [`Barrier`] once; a barrier
-    /// weight or relaxation that is not finite and positive is refused with
-    /// [`CgmresError::InvalidSetting`] (`barrier.weight`, `barrier.relaxation`).
+    /// weight or relaxation that is not finite and positive, or an activation slack not above the
+    /// relaxation, is refused with [`CgmresError::InvalidSetting`] (`barrier.weight`,
+    /// `barrier.relaxation`, `barrier.activation`).
     pub fn new(problem: P, settings: Settings) -> Result<Self, CgmresError> {
         settings.validate()?;
         let nx = problem.state_dim();
@@ -147,6 +148,13 @@ impl<P: OcpProblem> Cgmres<P> {
                     reason: "the barrier parameters must be finite and positive",
                 });
             }
+        }
+        if barrier.activation.is_nan() || barrier.activation <= barrier.relaxation {
+            return Err(CgmresError::InvalidSetting {
+                name: "barrier.activation",
+                value: barrier.activation,
+                reason: "the barrier's activation slack must exceed its relaxation (∞: classical)",
+            });
         }
         let n = settings.n_steps;
         let k_max = settings.k_max;

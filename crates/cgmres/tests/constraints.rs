@@ -78,10 +78,15 @@ impl OcpProblem for DoubleIntegrator {
 }
 
 fn di(mu: f64, delta: f64) -> DoubleIntegrator {
+    di_activated(mu, delta, f64::INFINITY)
+}
+
+fn di_activated(mu: f64, delta: f64, activation: f64) -> DoubleIntegrator {
     DoubleIntegrator {
         barrier: Barrier {
             weight: mu,
             relaxation: delta,
+            activation,
         },
         hand: false,
     }
@@ -320,6 +325,36 @@ fn constrained_lq_matches_the_qp_solution() {
     assert!(worst_y < 1e-3 * ymax.max(1.0), "multipliers: {worst_y:e}");
 }
 
+/// The activated barrier (exactly zero beyond the slack `a`) follows its own central path to the
+/// same QP solution, and a constraint farther than `a` from its bound leaves the problem as if
+/// it were absent.
+#[test]
+fn activated_barrier_converges_to_the_qp_solution() {
+    let (u_qp, _, s_qp) = qp_solution();
+    let a = 0.2;
+    let mus = [1e-2, 1e-3, 1e-4, 1e-5, 1e-6];
+    let mut solvers = barrier_path(|mu| di_activated(mu, mu / 100.0, a), &mus, N, T, &X0);
+    let dists: Vec<f64> = solvers
+        .iter()
+        .map(|s| max_abs_diff(s.solution(), &u_qp))
+        .collect();
+    eprintln!("activated barrier a = {a}: ‖U − U_QP‖∞ = {dists:?}");
+    for k in 1..dists.len() {
+        assert!(dists[k] < 0.5 * dists[k - 1], "{dists:?}");
+    }
+    assert!(dists[4] < 1e-3, "‖U − U_QP‖∞ at μ = 1e-6: {:e}", dists[4]);
+    // The constraints whose slack exceeds a carry no multiplier at all.
+    let s = solvers.last_mut().unwrap();
+    let b = s.barrier();
+    let mut c = Vec::new();
+    s.constraint_values(0.0, &X0, &mut c).unwrap();
+    let far: Vec<usize> = (0..c.len()).filter(|&j| -c[j] >= a).collect();
+    assert!(!far.is_empty() && far.iter().any(|&j| s_qp[j] >= a));
+    for &j in &far {
+        assert_eq!(b.derivative(c[j]), 0.0, "constraint {j} at slack {}", -c[j]);
+    }
+}
+
 // ---------------------------------------------------------------------------------------------
 // Nonlinear: a pendulum lifted towards θ = 1 with a torque limit and a power limit `u ω ≤ P`.
 
@@ -397,6 +432,7 @@ fn pendulum(mu: f64, delta: f64, mode: u8) -> Pendulum {
         barrier: Barrier {
             weight: mu,
             relaxation: delta,
+            activation: f64::INFINITY,
         },
         mode,
     }
@@ -678,6 +714,19 @@ fn invalid_barrier_is_refused() {
             "{e:?}"
         );
     }
+    for activation in [0.1, 0.05, f64::NAN, -1.0] {
+        let e = Cgmres::new(di_activated(1e-3, 0.1, activation), settings(N, T, 1e-6)).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                CgmresError::InvalidSetting {
+                    name: "barrier.activation",
+                    ..
+                }
+            ),
+            "{e:?}"
+        );
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -726,6 +775,7 @@ fn closed_loop(shooting: cgmres::Shooting) {
     let b = Barrier {
         weight: 1e-2,
         relaxation: 1e-3,
+        activation: f64::INFINITY,
     };
     // Δt = 1 ms: with Δt = 10 ms the continuation's one-step error reaches ‖F‖ ≈ 0.06 while the
     // velocity bound becomes active (measured; k_max makes no difference, GMRES is exact).

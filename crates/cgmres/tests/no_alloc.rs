@@ -66,6 +66,7 @@ impl<P: OcpProblem> OcpProblem for Constrained<P> {
         Barrier {
             weight: 1e-2,
             relaxation: 1e-2,
+            activation: 0.5,
         }
     }
     fn constraint_vjp(

@@ -2,7 +2,7 @@
 //! horizons and ρ ∈ {1, 5}: how the limits were kept and whether the arm reached q*.
 //!
 //! `cargo run --release -p pvfc --example limits_check [SCENARIO]`; the barrier settings can be
-//! overridden with `PVFC_MU`, `PVFC_DELTA`, `PVFC_MARGIN`.
+//! overridden with `PVFC_MU`, `PVFC_DELTA`, `PVFC_ACT` (activation), `PVFC_MARGIN`.
 
 use pvfc::scenario::Scenario;
 use pvfc::sim::simulate;
@@ -53,6 +53,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
             if let Some(v) = env("PVFC_LIMIT") {
                 s.rhc.residual_limit = v;
+            }
+            if let Some(v) = env("PVFC_ACT") {
+                s.rhc.constraints.activation = v;
             }
             if let Some(v) = env("PVFC_MARGIN") {
                 s.rhc.constraints.margin = v;

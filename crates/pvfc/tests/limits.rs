@@ -141,8 +141,9 @@ fn without_limits_the_controller_is_unchanged() {
 /// The constrained receding-horizon law at Table 1's horizons (N = 20) and ρ ∈ {1, 5}: every
 /// run keeps the limits (commanded torque within 1 % of τ̄, speed within 2 %, positions within
 /// 0.01 rad) without relying on the plant's saturation, and ends at q* itself (no turn of 2π).
-/// At ρ = 1 with T = 0.02 s and 0.1 s the arm is still closing at 5 s (measured ‖e_r(5 s)‖
-/// 7.3e-2 and 7.7e-3); there only the decrease of the error is asserted.
+/// At ρ = 1 with T = 0.02 s the arm is still closing at 5 s (measured: 1.3e-2 rad from q*,
+/// ‖e_r(5 s)‖ 2.6e-3; 7.3e-2 with the classical barrier, which stiffened the resting arm); there
+/// the decrease of the error and q* within 2e-2 rad are asserted.
 #[test]
 fn the_receding_horizon_law_keeps_the_limits_and_reaches_q_star() {
     let runs: Vec<(f64, f64)> = [0.02, 0.1, 0.5, 1.0]
@@ -169,9 +170,14 @@ fn the_receding_horizon_law_keeps_the_limits_and_reaches_q_star() {
                         stats.max_residual,
                         run.integral_cost(3.0)
                     );
-                    let closing = rho == 1.0 && horizon <= 0.1;
+                    let closing = rho == 1.0 && horizon <= 0.02;
                     assert_kept(&label, &run, (!closing).then_some(&Q_STAR[..]));
                     if closing {
+                        let last = run.records.last().expect("records");
+                        let err = (last.q[0] - Q_STAR[0])
+                            .abs()
+                            .max((last.q[1] - Q_STAR[1]).abs());
+                        assert!(err < 2e-2, "{label}: final q {:?}", last.q.as_slice());
                         let e0 = run.records[0].e_r.norm();
                         let e3 = run.records[3000].e_r.norm();
                         let e5 = run.records.last().expect("records").e_r.norm();
@@ -322,4 +328,85 @@ fn the_6_joint_arms_keep_their_limits() {
     let run = simulate(&setup.world, &setup.sim, &mut c).expect("runs");
     let l = &run.stats.limits;
     assert!(ratio(&l.velocity_ratio) > 1.2 && l.torque_clipped_steps > 0);
+}
+
+/// A CLF fallback is bumpless: it ramps `u_c` from the reference in force, slowed where its
+/// reference acceleration would take the torque law past τ̄, so the law's own output stays
+/// within the limits and the servo's saturation (which the fallback asks for as a safety net)
+/// rarely acts (measured: on 3 of 501 servo steps). Before the ramp, each fallback was a torque
+/// spike (paper-experiment: 63 N·m against 3.9 N·m). Fallbacks are forced by a residual limit
+/// below the transient's ‖F‖ (T = 0.02 s, ρ = 1 peaks near ‖F‖ = 40).
+#[test]
+fn a_fallback_is_bumpless_and_saturated() {
+    let mut sc = limits_scenario();
+    sc.duration = 1.0;
+    sc.rhc.residual_limit = 5.0;
+    let setup = sc.build().expect("valid");
+    let mut c = setup.rhc_controller().expect("builds");
+    let run = simulate(&setup.world, &setup.sim, &mut c).expect("runs");
+    let fallbacks = c.stats().fallbacks;
+    let saturated = run.stats.limits.servo_saturated_steps;
+    let servo_steps_per_update = (sc.timing.control_period / sc.timing.servo_period).round();
+    println!(
+        "{fallbacks} fallbacks ({} servo steps); the servo saturated the torque law on {saturated}",
+        fallbacks as f64 * servo_steps_per_update
+    );
+    assert!(
+        fallbacks >= 50,
+        "the residual limit forced only {fallbacks} fallbacks"
+    );
+    assert!(
+        (saturated as f64) < 0.05 * fallbacks as f64 * servo_steps_per_update,
+        "the servo had to saturate {saturated} steps of {fallbacks} fallbacks"
+    );
+    // The CLF law has no speed constraint: under 500 consecutive fallbacks the arm passed its
+    // speed limit (measured 1.53×); only the torque is asserted here.
+    let torque = ratio(&run.stats.limits.torque_ratio);
+    assert!(torque <= 1.01, "commanded torque {torque} × τ̄");
+    run.check().expect("a complete run");
+    let e = |k: usize| run.records[k].e_r.norm();
+    assert!(
+        e(run.records.len() - 1) < 0.5 * e(0),
+        "‖e_r‖ {} → {}",
+        e(0),
+        e(run.records.len() - 1)
+    );
+}
+
+/// paper-experiment (60 fps camera, N = 2, friction, pixel noise, a target that moves twice)
+/// with paper-sim-limits' limits kept in the OCP: the limits hold and the arm tracks the target
+/// about as well as without them (measured: J_I 0.2230 vs 0.2204, final ‖e_r‖ 3.6e-3 vs
+/// 2.0e-3, torque ≤ 0.23 τ̄).
+#[test]
+fn paper_experiment_keeps_the_limits_and_tracks_the_target() {
+    let text = Scenario::embedded_text("paper-experiment").expect("embedded");
+    let limits = "[arm.limits]\ntorque = [5.0, 2.5]\nvelocity = [3.0, 3.0]\n\
+                  lower = [-3.141592653589793, -2.6]\nupper = [3.141592653589793, 2.6]\n\n\
+                  [initial]\n";
+    assert!(text.contains("\n[initial]\n") && !text.contains("[rhc.constraints]"));
+    let text = text.replacen("\n[initial]\n", &format!("\n{limits}"), 1)
+        + "\n[rhc.constraints]\nenabled = true\n";
+    let run_of = |text: &str| {
+        let sc = Scenario::from_toml(text, "paper-experiment with limits").expect("valid");
+        let setup = sc.build().expect("builds");
+        let mut c = setup.rhc_controller().expect("controller");
+        let run = simulate(&setup.world, &setup.sim, &mut c).expect("runs");
+        (c.has_limits(), c.stats().fallbacks, run)
+    };
+    let (has_limits, fallbacks, run) = run_of(&text);
+    let (_, _, free) = run_of(Scenario::embedded_text("paper-experiment").expect("embedded"));
+    assert!(has_limits);
+    assert_eq!(fallbacks, 0);
+    assert_kept("paper-experiment with limits", &run, None);
+    let (e, e_free) = (
+        run.stats.last.as_ref().expect("records").e_r.norm(),
+        free.stats.last.as_ref().expect("records").e_r.norm(),
+    );
+    let (j, j_free) = (run.stats.integral_cost, free.stats.integral_cost);
+    println!("with limits J_I {j:.6}, ‖e_r‖ {e:.3e}; without J_I {j_free:.6}, ‖e_r‖ {e_free:.3e}");
+    assert!(
+        e < 1e-2 && e < 3.0 * e_free,
+        "final ‖e_r‖ {e} (without limits {e_free})"
+    );
+    assert!(j < 1.05 * j_free, "J_I {j} against {j_free} without limits");
 }

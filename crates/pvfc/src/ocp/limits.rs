@@ -17,10 +17,13 @@
 //!
 //! The primes are the limits tightened by [`ConstraintSettings::margin`]. The solver keeps them
 //! by its relaxed logarithmic barrier ([`cgmres::Barrier`]) with a weight per stage of the
-//! discrete cost, recentred at the arm resting at the update's configuration
-//! ([`OcpLimits::set_operating_point`]) so that it does not move the closed loop's equilibrium.
-//! The constraints do not enter the stage cost (23) or the terminal cost ρV (24), so Lemma 2
-//! holds wherever no limit is active near the goal.
+//! discrete cost, *activated* at the slack [`ConstraintSettings::activation`] (= 1: the slack of
+//! a torque or speed constraint at rest, so the barrier, its slope and its curvature vanish for
+//! a resting arm) and recentred at the arm resting at the update's configuration
+//! ([`OcpLimits::set_operating_point`]), so that it neither moves the closed loop's equilibrium
+//! nor stiffens the OCP there. The constraints do not enter the stage cost (23) or the terminal
+//! cost ρV (24), so near the goal the OCP is the unconstrained one to second order and Lemma 2
+//! holds there.
 
 use crate::error::Error;
 use crate::robot::JointLimits;
@@ -46,6 +49,12 @@ pub struct ConstraintSettings {
     /// Barrier relaxation δ (in the scaled constraints: a fraction of the limit).
     #[serde(default = "default_relaxation")]
     pub relaxation: f64,
+    /// Activation slack `a` of the barrier: a constraint farther than `a` from its bound (a
+    /// fraction of the torque or speed limit; radians or metres from a position limit) costs
+    /// exactly nothing, so near the goal the OCP is the unconstrained one. `inf` for the
+    /// classical barrier, active everywhere.
+    #[serde(default = "default_activation")]
+    pub activation: f64,
 }
 
 fn default_margin() -> f64 {
@@ -60,6 +69,14 @@ fn default_weight() -> f64 {
 fn default_relaxation() -> f64 {
     0.01
 }
+fn default_activation() -> f64 {
+    // [measured, examples/limits_check.rs on paper-sim-limits] a = 1 is the slack of a torque
+    // or speed constraint at rest (torque g(q), speed 0), so the barrier vanishes with zero
+    // curvature there. Against the classical barrier (a = ∞) it took T = 0.02 s, ρ = 1 from
+    // ‖e_r(5 s)‖ = 7.3e-2 to 2.6e-3; a = 0.8 and below let T = 0.02 s, ρ = 5 fall back to the
+    // CLF law on ≈ 400 of 5000 updates (a = 0.3, 0.5: the re-initialisation failed at t = 17 ms).
+    1.0
+}
 
 impl Default for ConstraintSettings {
     fn default() -> Self {
@@ -69,6 +86,7 @@ impl Default for ConstraintSettings {
             position_margin: default_position_margin(),
             weight: default_weight(),
             relaxation: default_relaxation(),
+            activation: default_activation(),
         }
     }
 }
@@ -109,7 +127,17 @@ impl ConstraintSettings {
             self.relaxation,
             self.relaxation > 0.0 && self.relaxation <= 1.0,
             "in (0, 1]",
-        )
+        )?;
+        if self.activation.is_nan() || self.activation <= self.relaxation {
+            return Err(Error::invalid(
+                "rhc.constraints.activation",
+                format!(
+                    "must exceed the relaxation {} (inf: the classical barrier), got {}",
+                    self.relaxation, self.activation
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// The barrier of these settings.
@@ -117,6 +145,7 @@ impl ConstraintSettings {
         Barrier {
             weight: self.weight,
             relaxation: self.relaxation,
+            activation: self.activation,
         }
     }
 }

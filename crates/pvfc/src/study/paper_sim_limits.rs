@@ -194,10 +194,12 @@ pub fn paper_sim_limits(
         "# Table 1 with limits: `paper-sim-limits` (model §12)\n\n\
          paper-sim with τ̄ = (5, 2.5) N·m, |q̇| ≤ 3 rad/s, q₁ ∈ [−π, π], q₂ ∈ [−2.6, 2.6]; runs of \
          {} s, J_I over I = {} s; N = 20, k_max = {}. The receding-horizon law keeps the limits in \
-         its OCP (relaxed, recentred log barrier, model §12); the passivity law is saturated at \
-         them by the servo. Ratios are the largest commanded torque and joint speed over their \
-         limits; *clipped* counts servo steps at which the plant had to clip the commanded \
-         torque. q* = (0.8190, −1.3277).\n",
+         its OCP (relaxed log barrier, activated at the slack 1 and recentred, model §12); the \
+         passivity law is saturated at them by the servo. Ratios are the largest commanded \
+         torque and joint speed over their limits; *clipped* counts servo steps at which the \
+         plant had to clip the commanded torque. q* = (0.8190, −1.3277). The update times are \
+         wall-clock means with the study's runs in parallel on every core (pinned, quiet-machine \
+         figures: BENCHMARKS.md).\n",
         base.duration,
         INTEGRAL_HORIZON.min(base.duration),
         base.rhc.kmax
