@@ -62,6 +62,40 @@ enum Command {
         #[command(subcommand)]
         command: ScenarioCommand,
     },
+    /// Write one self-contained HTML page of one or more finished runs (overlaid): summary,
+    /// interactive time plots, the image plane and an animation of the scene.
+    Report(ReportArgs),
+    /// Write an animated GIF of a finished run: the scene beside the camera's image.
+    Animate(AnimateArgs),
+}
+
+#[derive(clap::Args)]
+struct AnimateArgs {
+    /// A run folder written by `pvfc simulate`.
+    #[arg(value_name = "RUN_DIR")]
+    run: PathBuf,
+    /// Output GIF.
+    #[arg(long, default_value = "run.gif")]
+    out: PathBuf,
+    /// Frames, at most.
+    #[arg(long, default_value_t = 90)]
+    frames: usize,
+    /// Width of each of the two panels in pixels (the GIF is twice as wide).
+    #[arg(long, default_value_t = 280)]
+    size: u32,
+    /// Playback speed against simulated time.
+    #[arg(long, default_value_t = 1.0)]
+    speed: f64,
+}
+
+#[derive(clap::Args)]
+struct ReportArgs {
+    /// Run folders written by `pvfc simulate` (trajectory.csv, summary.json, scenario.toml).
+    #[arg(required = true, value_name = "RUN_DIR")]
+    runs: Vec<PathBuf>,
+    /// Output HTML file (default: report.html in the first run folder).
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -271,6 +305,9 @@ struct SimulateArgs {
     /// With --save-frames: write every k-th camera frame.
     #[arg(long, default_value_t = 10, requires = "save_frames")]
     save_every: usize,
+    /// Also write report.html (see `pvfc report`) beside the outputs.
+    #[arg(long)]
+    report: bool,
 }
 
 fn main() {
@@ -298,6 +335,25 @@ fn run() -> Result<i32> {
             command: RobotCommand::Show { model, q, dq },
         } => robot_show(&model, q, dq).map(|()| 0),
         Command::Track(args) => track_command(&args).map(|()| 0),
+        Command::Report(args) => report_command(&args).map(|()| 0),
+        Command::Animate(args) => {
+            let options = pvfc::report::AnimateOptions {
+                panel: args.size,
+                frames: args.frames,
+                speed: args.speed,
+            };
+            let frames = pvfc::report::animate(&args.run, &args.out, &options)
+                .with_context(|| format!("animating {}", args.run.display()))?;
+            let size = std::fs::metadata(&args.out).map(|m| m.len()).unwrap_or(0);
+            out(&format!(
+                "wrote {} ({frames} frames, {} × {} px, {:.2} MB)\n",
+                args.out.display(),
+                2 * args.size,
+                args.size,
+                size as f64 / 1e6
+            ))?;
+            Ok(0)
+        }
         Command::Scenarios => {
             for (name, text) in EMBEDDED {
                 let s = Scenario::from_toml(text, name)?;
@@ -407,6 +463,11 @@ fn simulate_command(args: &SimulateArgs) -> Result<i32> {
     let stop = stop_flag();
     options.stop = Some(stop.clone());
 
+    // The scenario as run (overrides applied), so that `pvfc report` can rebuild its kinematics.
+    pvfc::output::AtomicFile::write_all_to(
+        &args.out.join("scenario.toml"),
+        scenario.to_toml().as_bytes(),
+    )?;
     let joints = setup.world.q0.len();
     let expected = (setup.sim.duration / setup.sim.timing.servo_period).ceil() as usize + 1;
     let trajectory = TrajectoryWriter::create(&args.out.join("trajectory.csv"), joints)?;
@@ -453,6 +514,15 @@ fn simulate_command(args: &SimulateArgs) -> Result<i32> {
         &options,
         &args.out,
     )?;
+    if args.report {
+        let path = args.out.join("report.html");
+        for note in pvfc::report::html_report(std::slice::from_ref(&args.out), &path)
+            .context("writing the report")?
+        {
+            warn(&format!("warning: {note}"));
+        }
+        out(&format!("wrote {}\n", path.display()))?;
+    }
     match &result.status {
         RunStatus::Complete => Ok(0),
         RunStatus::Diverged { t, what } => Err(anyhow::Error::new(pvfc::Error::Diverged {
@@ -583,6 +653,24 @@ fn print_run(
         warn(&format!("warning: {w}"));
     }
     Ok(())
+}
+
+fn report_command(args: &ReportArgs) -> Result<()> {
+    let path = args
+        .out
+        .clone()
+        .unwrap_or_else(|| args.runs[0].join("report.html"));
+    let notes = pvfc::report::html_report(&args.runs, &path).context("writing the report")?;
+    for note in notes {
+        warn(&format!("warning: {note}"));
+    }
+    let size = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+    out(&format!(
+        "wrote {} ({} runs, {:.1} MB)\n",
+        path.display(),
+        args.runs.len(),
+        size as f64 / 1e6
+    ))
 }
 
 fn solve_command(args: &SolveArgs) -> Result<()> {

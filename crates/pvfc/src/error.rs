@@ -102,6 +102,14 @@ pub enum Error {
         #[source]
         source: Box<dyn std::error::Error + Send + Sync>,
     },
+    /// A file of an earlier run (a report's input) is missing or malformed.
+    #[error("reading `{path}`: {message}")]
+    Input {
+        /// The file.
+        path: String,
+        /// What is wrong with it.
+        message: String,
+    },
     /// Writing an output file failed.
     #[error("writing `{path}`")]
     Output {
@@ -135,6 +143,14 @@ impl Error {
         Error::Solver {
             context: context.into(),
             source,
+        }
+    }
+
+    /// An input error on `path`.
+    pub fn input(path: &std::path::Path, message: impl Into<String>) -> Self {
+        Error::Input {
+            path: path.display().to_string(),
+            message: message.into(),
         }
     }
 

@@ -35,6 +35,7 @@
 //! | §9 | [`scenario`] | TOML scenarios, validation, building the world and the settings |
 //! | §9–10 | [`study`] | the paper's reproductions, `pvfc solve`, figures of merit |
 //! | — | [`plot`], [`output`] | figures; CSV, the typed summary, the standard plots |
+//! | — | [`report`] | a finished run read back: the HTML report (plots, image plane, animated scene), the GIF |
 //!
 //! Dependencies point one way, in the order of that table (the error type and the scalar below
 //! everything); the solver crate `cgmres` knows nothing of robots.
@@ -50,6 +51,7 @@ pub mod observer;
 pub mod ocp;
 pub mod output;
 pub mod plot;
+pub mod report;
 pub mod robot;
 pub mod scalar;
 pub mod scenario;

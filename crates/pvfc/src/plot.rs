@@ -298,7 +298,7 @@ pub fn save_figure(
 ///
 /// `Once` makes concurrent first calls wait for the one registration; the
 /// outcome is published through an atomic so every later call is a load.
-fn ensure_font() -> Result<(), PlotError> {
+pub(crate) fn ensure_font() -> Result<(), PlotError> {
     static INIT: Once = Once::new();
     static OK: AtomicBool = AtomicBool::new(false);
     INIT.call_once(|| {

@@ -18,6 +18,8 @@ pub const RUN_FILES: &[&str] = &[
     "control_error.svg",
     "state_norm.png",
     "state_norm.svg",
+    "scenario.toml",
+    "report.html",
 ];
 
 /// The temporary name of `path`: `.<name>.tmp-<pid>` beside it.

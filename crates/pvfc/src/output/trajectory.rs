@@ -21,6 +21,12 @@ pub fn trajectory_header(n: usize) -> Vec<String> {
     h.extend((1..=n).map(|i| format!("xi{i}")));
     h.extend(["state_norm", "energy", "stage_cost"].map(String::from));
     h.extend(["pwh_x", "pwh_y", "pwh_z", "pwo_x", "pwo_y", "pwo_z"].map(String::from));
+    for prefix in ["f", "fbar"] {
+        for i in 1..=4 {
+            h.extend(["u", "v"].map(|c| format!("{prefix}{i}_{c}")));
+        }
+    }
+    // `update_us` stays last: the one column that depends on the machine.
     h.extend(["residual", "update_us"].map(String::from));
     h
 }
@@ -91,6 +97,9 @@ impl RecordSink for TrajectoryWriter {
             row.push(format!("{v:?}"));
         }
         for v in r.p_wh.iter().chain(r.p_wo.iter()) {
+            row.push(format!("{v:?}"));
+        }
+        for v in r.f.iter().chain(r.f_bar.iter()) {
             row.push(format!("{v:?}"));
         }
         row.push(format!("{:?}", r.residual));
@@ -187,6 +196,10 @@ mod tests {
             "pwo_x",
             "pwo_y",
             "pwo_z",
+            "f1_u",
+            "f4_v",
+            "fbar1_u",
+            "fbar4_v",
             "residual",
             "update_us",
         ] {

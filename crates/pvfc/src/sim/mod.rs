@@ -149,6 +149,24 @@ pub fn simulate(
     )
 }
 
+/// The image features of the target's first four points seen from `g_co`, in pixels
+/// (`u_1, v_1, …`), NaN where a point cannot be projected: what `trajectory.csv` records.
+fn pixel_features(
+    camera: &crate::camera::Camera,
+    target: &crate::camera::Target,
+    g_co: &Pose<f64>,
+) -> [f64; 8] {
+    let mut out = [f64::NAN; 8];
+    if let Ok(f) = camera.project(g_co, target) {
+        for (i, pair) in f.as_slice().chunks_exact(2).take(4).enumerate() {
+            let [u, v] = camera.to_pixel([pair[0], pair[1]]);
+            out[2 * i] = u;
+            out[2 * i + 1] = v;
+        }
+    }
+    out
+}
+
 /// [`simulate`] with options (records kept or not, annotated frames, a stop flag), a sink that
 /// receives every record as it is made, and `progress(fraction)` called as the run goes.
 pub fn simulate_with(
@@ -396,6 +414,8 @@ pub fn simulate_with(
                     stage_cost: stage_cost(&settings.weights, &x_true, &u),
                     p_wh: g_wh.p.into(),
                     p_wo: g_wo.p.into(),
+                    f: pixel_features(&world.camera, &world.target, &g_co),
+                    f_bar: pixel_features(&world.camera, &world.target, observer.estimate()),
                     residual: cmd.residual.unwrap_or(f64::NAN),
                     update_us: cmd.update_us.unwrap_or(f64::NAN),
                 };

@@ -37,6 +37,13 @@ pub struct Record {
     pub p_wh: [f64; 3],
     /// Target position `p_wo`.
     pub p_wo: [f64; 3],
+    /// The true image features in pixels, `(u_1, v_1, …, u_4, v_4)`: the exact projections of
+    /// the target's points from the true `g_co` (no noise; NaN for a point that cannot be
+    /// projected).
+    pub f: [f64; 8],
+    /// The observer's predicted features `f̄` in pixels, projected from its estimate `ḡ_co`
+    /// (NaN for a point that cannot be projected).
+    pub f_bar: [f64; 8],
     /// Solver residual at the last update (NaN without a solver).
     pub residual: f64,
     /// Wall time of the last update in µs (NaN when not measured).
