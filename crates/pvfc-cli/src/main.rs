@@ -495,15 +495,18 @@ fn simulate_command(args: &SimulateArgs) -> Result<i32> {
     let (trajectory, plotted) = sink;
     trajectory.finish()?;
     let report = controller.report();
+    let summary = Summary::new(&setup, controller.name(), &result, report.clone());
     if !args.no_plots {
+        let marks = pvfc::report::marks_from(&summary.to_json(), Some(&setup), None);
         pvfc::output::plot_run(
             &args.out,
             &format!("{} / {}", setup.name, controller.name()),
             &plotted.into_records(),
+            &setup.world.limits,
+            &pvfc::report::figure_marks(&marks),
         )?;
     }
     // The summary last: a folder with a summary.json holds a finished run of this status.
-    let summary = Summary::new(&setup, controller.name(), &result, report.clone());
     pvfc::output::write_summary(&args.out.join("summary.json"), &summary)?;
     print_run(
         &setup,

@@ -205,7 +205,6 @@ fn the_page_runs_in_a_headless_browser_without_errors() {
             "--headless",
             "--no-sandbox",
             "--disable-gpu",
-            "--virtual-time-budget=3000",
             "--enable-logging=stderr",
             "--v=0",
             "--dump-dom",
@@ -226,12 +225,42 @@ fn the_page_runs_in_a_headless_browser_without_errors() {
             "console error: {line}"
         );
     }
-    // The summary table and one legend button per drawn component were built.
+    // The summary table and every plot were built, in well under 2 s.
     assert!(dom.contains("<table class=\"summary\">"));
     assert!(
         dom.matches("<canvas").count() >= 2 + 2 * 15,
         "canvases missing"
     );
+    let load_ms: f64 = between(&dom, "data-load-ms=\"", "\"")
+        .parse()
+        .expect("a time");
+    assert!(load_ms < 2000.0, "the page took {load_ms} ms to draw");
+    // Screenshots at the start and later in the animation: drawn (not a blank page) and
+    // different (the arm, the cursor and the image-plane markers moved).
+    let shot = |t: f64, name: &str| -> Vec<u8> {
+        let png = dir.path().join(name);
+        Command::new(browser)
+            .args([
+                "--headless",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--hide-scrollbars",
+            ])
+            .arg(format!("--screenshot={}", png.display()))
+            .arg("--window-size=1600,1400")
+            .arg(format!("file://{}#t={t}", page.display()))
+            .output()
+            .expect("runs the browser");
+        std::fs::read(&png).expect("a screenshot")
+    };
+    let (start, later) = (shot(0.0, "start.png"), shot(0.25, "later.png"));
+    assert!(
+        start.len() > 50_000 && later.len() > 50_000,
+        "blank screenshots? {} and {} bytes",
+        start.len(),
+        later.len()
+    );
+    assert_ne!(start, later, "advancing the animation changed nothing");
 }
 
 #[test]

@@ -689,6 +689,8 @@
     ctx.textAlign = "center"; ctx.textBaseline = "top";
     const bottom = Y(win[3]);
     ctx.restore();
+    ctx.strokeStyle = "#e6e6e6"; ctx.fillStyle = "#333"; ctx.lineWidth = 1;
+    ctx.textAlign = "center"; ctx.textBaseline = "top";
     for (const u of niceTicks(win[0], win[2], 6)) { ctx.beginPath(); ctx.moveTo(X(u), Y(win[1])); ctx.lineTo(X(u), bottom); ctx.stroke(); ctx.fillText(fmt(u), X(u), bottom + 3); }
     ctx.fillText("u [px]", X((win[0] + win[2]) / 2), bottom + 18);
     ctx.textAlign = "right"; ctx.textBaseline = "middle";
@@ -781,6 +783,8 @@
     // `#t=1.5` in the address opens the report at that time (also how a test advances it).
     const m = /t=([0-9.eE+-]+)/.exec(window.location.hash);
     setTime(m ? Number(m[1]) : 0);
+    // Milliseconds from the start of navigation to a drawn page.
+    document.body.setAttribute("data-load-ms", String(Math.round(performance.now())));
     document.body.setAttribute("data-ready", "1");
   }
   try {

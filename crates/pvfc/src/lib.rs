@@ -45,6 +45,7 @@ pub mod camera;
 pub mod control;
 pub mod error;
 pub mod error_system;
+mod font;
 pub mod histogram;
 pub mod lie;
 pub mod observer;

@@ -27,25 +27,23 @@
 //!   leaves no partial output behind.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Once;
 
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
-use plotters::style::register_font;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-/// The embedded TTF used for all text (DejaVu Sans 2.37, Bitstream Vera licence).
-const FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
-/// The plotters family name the font is registered under.
-const FONT_FAMILY: &str = "sans-serif";
+use crate::font::FONT_FAMILY;
 
-/// Width in pixels of one panel of the grid.
-pub const PANEL_WIDTH: u32 = 640;
+/// Width in pixels of one panel of the grid (its legend strip included).
+pub const PANEL_WIDTH: u32 = 820;
 /// Height in pixels of one panel of the grid.
-pub const PANEL_HEIGHT: u32 = 400;
+pub const PANEL_HEIGHT: u32 = 420;
+/// Narrowest figure in pixels: a figure of few columns has wider panels.
+pub const MIN_FIGURE_WIDTH: u32 = 1600;
+/// Width in pixels of the legend strip right of a panel's axes (outside the data).
+const LEGEND_WIDTH: u32 = 190;
 /// Height in pixels of the band above the grid holding the figure title
 /// (only present when the title is non-empty).
 const TITLE_HEIGHT: u32 = 40;
@@ -125,6 +123,23 @@ pub struct Panel {
     pub y_label: String,
     /// Series drawn on the chart; must not be empty.
     pub series: Vec<Series>,
+}
+
+/// An event drawn on every panel of a figure at its abscissa: a vertical line at `x`, or a
+/// shaded band from `x` to `until`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EventMark {
+    /// Abscissa (start of a band).
+    pub x: f64,
+    /// End of a band; `None` for a line.
+    pub until: Option<f64>,
+    /// Index into [`PALETTE`].
+    pub color: usize,
+}
+
+/// The width in pixels of a figure of `cols` columns.
+pub fn figure_width(cols: usize) -> u32 {
+    to_px(cols, PANEL_WIDTH).max(MIN_FIGURE_WIDTH)
 }
 
 /// Why a figure could not be written. [`save_figure`] never panics on bad
@@ -210,9 +225,11 @@ pub enum PlotError {
 ///
 /// The extensions are appended to `stem` (so `out/run.v2` gives
 /// `out/run.v2.png`); the parent directory must exist. Each panel is
-/// [`PANEL_WIDTH`] × [`PANEL_HEIGHT`] pixels; `cols` larger than the number
+/// [`PANEL_WIDTH`] × [`PANEL_HEIGHT`] pixels, wider when the figure would be
+/// narrower than [`MIN_FIGURE_WIDTH`]; `cols` larger than the number
 /// of panels is reduced to it. An empty `title` omits the title band. A
-/// legend is drawn on every panel where some series has a label. See the
+/// legend is drawn beside every panel where some series has a label, in a
+/// strip right of the axes (never over the data). See the
 /// [module docs](self) for how non-finite values and constant data are
 /// handled.
 ///
@@ -229,6 +246,18 @@ pub fn save_figure(
     title: &str,
     panels: &[Panel],
     cols: usize,
+) -> Result<[PathBuf; 2], PlotError> {
+    save_figure_marked(stem, title, panels, cols, &[])
+}
+
+/// [`save_figure`] with event marks drawn on every panel (marks outside a panel's range are
+/// not drawn and do not widen it).
+pub fn save_figure_marked(
+    stem: &Path,
+    title: &str,
+    panels: &[Panel],
+    cols: usize,
+    marks: &[EventMark],
 ) -> Result<[PathBuf; 2], PlotError> {
     if panels.is_empty() {
         return Err(PlotError::NoPanels);
@@ -247,7 +276,7 @@ pub fn save_figure(
     let rows = panels.len().div_ceil(cols);
     let title_h = if title.is_empty() { 0 } else { TITLE_HEIGHT };
     let size = (
-        to_px(cols, PANEL_WIDTH),
+        figure_width(cols),
         to_px(rows, PANEL_HEIGHT).saturating_add(title_h),
     );
     if u64::from(size.0) * u64::from(size.1) > MAX_FIGURE_PIXELS {
@@ -261,6 +290,7 @@ pub fn save_figure(
         title_h,
         rows,
         cols,
+        marks,
     };
 
     let svg_path = with_suffix(stem, ".svg");
@@ -294,18 +324,9 @@ pub fn save_figure(
     Ok([png_path, svg_path])
 }
 
-/// Registers the embedded font with plotters exactly once per process.
-///
-/// `Once` makes concurrent first calls wait for the one registration; the
-/// outcome is published through an atomic so every later call is a load.
+/// Registers the embedded font ([`crate::font`]).
 pub(crate) fn ensure_font() -> Result<(), PlotError> {
-    static INIT: Once = Once::new();
-    static OK: AtomicBool = AtomicBool::new(false);
-    INIT.call_once(|| {
-        let ok = register_font(FONT_FAMILY, FontStyle::Normal, FONT_BYTES).is_ok();
-        OK.store(ok, Ordering::Release);
-    });
-    if OK.load(Ordering::Acquire) {
+    if crate::font::ensure_font() {
         Ok(())
     } else {
         Err(PlotError::Font)
@@ -318,6 +339,7 @@ struct Layout<'a> {
     title_h: u32,
     rows: usize,
     cols: usize,
+    marks: &'a [EventMark],
 }
 
 /// A series reduced to its finite runs.
@@ -526,16 +548,24 @@ fn render<DB: DrawingBackend>(
     };
     let cells = body.split_evenly((layout.rows, layout.cols));
     for (cell, panel) in cells.iter().zip(panels) {
-        draw_panel(cell, panel)?;
+        draw_panel(cell, panel, layout.marks)?;
     }
     Ok(())
 }
 
 fn draw_panel<DB: DrawingBackend>(
-    area: &DrawingArea<DB, Shift>,
+    cell: &DrawingArea<DB, Shift>,
     p: &PreparedPanel<'_>,
+    marks: &[EventMark],
 ) -> Result<(), String> {
-    let mut chart = ChartBuilder::on(area)
+    let (area, legend) = if p.has_legend {
+        let (w, _) = cell.dim_in_pixel();
+        let (a, l) = cell.split_horizontally(w.saturating_sub(LEGEND_WIDTH));
+        (a, Some(l))
+    } else {
+        (cell.clone(), None)
+    };
+    let mut chart = ChartBuilder::on(&area)
         .caption(&p.panel.title, (FONT_FAMILY, 20))
         .margin(12)
         .x_label_area_size(44)
@@ -560,21 +590,74 @@ fn draw_panel<DB: DrawingBackend>(
         .draw()
         .map_err(msg)?;
 
+    let (y0, y1) = p.y_range;
+    let (x0, x1) = p.x_range;
+    for m in marks {
+        let colour = palette_color(m.color);
+        match m.until {
+            Some(until) if until >= x0 && m.x <= x1 => {
+                let band = [(m.x.max(x0), y0), (until.min(x1), y1)];
+                chart
+                    .draw_series(std::iter::once(Rectangle::new(
+                        band,
+                        colour.mix(0.12).filled(),
+                    )))
+                    .map_err(msg)?;
+            }
+            None if (x0..=x1).contains(&m.x) => {
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![(m.x, y0), (m.x, y1)],
+                        colour.mix(0.6).stroke_width(1),
+                    )))
+                    .map_err(msg)?;
+            }
+            _ => {}
+        }
+    }
+
     for ps in &p.series {
         draw_series(&mut chart, ps)?;
     }
 
-    if p.has_legend {
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(170, 170, 170))
-            .label_font((FONT_FAMILY, 14))
-            .legend_area_size(LEGEND_SAMPLE + 8)
-            .margin(8)
-            .draw()
-            .map_err(msg)?;
+    if let Some(legend) = legend {
+        draw_legend(&legend, p)?;
+    }
+    Ok(())
+}
+
+/// The legend of a panel in its strip: a line sample and the label of each labelled series,
+/// top to bottom from the height of the axes' top.
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    p: &PreparedPanel<'_>,
+) -> Result<(), String> {
+    let font = TextStyle::from((FONT_FAMILY, 14).into_font())
+        .color(&BLACK)
+        .pos(Pos::new(HPos::Left, VPos::Center));
+    let mut y = 48;
+    for s in p.panel.series.iter() {
+        let Some(label) = s.label.as_deref() else {
+            continue;
+        };
+        let sample = vec![(4, y), (4 + LEGEND_SAMPLE, y)];
+        let style = match s.style {
+            LineStyle::Thin => palette_color(s.color).mix(0.6).stroke_width(2),
+            _ => line_style(s),
+        };
+        match s.style {
+            LineStyle::Dashed => area
+                .draw(&DashedPathElement::new(sample, DASH_ON, DASH_OFF, style))
+                .map_err(msg)?,
+            _ => area.draw(&PathElement::new(sample, style)).map_err(msg)?,
+        }
+        area.draw(&Text::new(
+            label.to_string(),
+            (LEGEND_SAMPLE + 10, y),
+            font.clone(),
+        ))
+        .map_err(msg)?;
+        y += 20;
     }
     Ok(())
 }
@@ -619,9 +702,8 @@ fn draw_series<DB: DrawingBackend>(
 ) -> Result<(), String> {
     let s = ps.series;
     let style = line_style(s);
-    let mut label = s.label.as_deref();
     for run in &ps.runs {
-        let anno = if run.len() == 1 {
+        if run.len() == 1 {
             let dot_radius = if s.style == LineStyle::Thin { 1 } else { 3 };
             chart.draw_series(
                 run.iter()
@@ -641,24 +723,6 @@ fn draw_series<DB: DrawingBackend>(
             }
         }
         .map_err(msg)?;
-        // Only the first run carries the legend entry.
-        if let Some(text) = label.take() {
-            let sample = move |(x, y): (i32, i32)| vec![(x, y), (x + LEGEND_SAMPLE, y)];
-            match s.style {
-                LineStyle::Dashed => anno
-                    .label(text)
-                    .legend(move |c| DashedPathElement::new(sample(c), DASH_ON, DASH_OFF, style)),
-                LineStyle::Solid => anno
-                    .label(text)
-                    .legend(move |c| PathElement::new(sample(c), style)),
-                // A faint 1 px sample is hard to see; use a slightly stronger one.
-                LineStyle::Thin => {
-                    let legend_style = palette_color(s.color).mix(0.6).stroke_width(2);
-                    anno.label(text)
-                        .legend(move |c| PathElement::new(sample(c), legend_style))
-                }
-            };
-        }
     }
     Ok(())
 }
@@ -693,10 +757,22 @@ pub fn save_fig(
     save_figure(stem, title, panels, cols).map_err(|e| crate::error::Error::output(stem, e))
 }
 
+/// [`save_figure_marked`] with the library's error type.
+pub fn save_fig_marked(
+    stem: &Path,
+    title: &str,
+    panels: &[Panel],
+    cols: usize,
+    marks: &[EventMark],
+) -> Result<[PathBuf; 2], crate::error::Error> {
+    save_figure_marked(stem, title, panels, cols, marks)
+        .map_err(|e| crate::error::Error::output(stem, e))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::sync::atomic::AtomicUsize;
+    use std::sync::atomic::{AtomicUsize, Ordering};
 
     /// A fresh directory under the system temp dir, removed on drop.
     struct TempDir(PathBuf);
@@ -833,7 +909,7 @@ mod tests {
         );
         assert_eq!(
             png_size(&paths[0]),
-            (2 * PANEL_WIDTH, PANEL_HEIGHT + TITLE_HEIGHT)
+            (figure_width(2), PANEL_HEIGHT + TITLE_HEIGHT)
         );
 
         // Dashed series are drawn as many separate strokes in the SVG.
@@ -852,12 +928,12 @@ mod tests {
         panels.extend(demo_panels());
         panels.pop();
         let paths = save_figure(&dir.0.join("grid"), "", &panels, 2).expect("save");
-        assert_eq!(png_size(&paths[0]), (2 * PANEL_WIDTH, 2 * PANEL_HEIGHT));
+        assert_eq!(png_size(&paths[0]), (figure_width(2), 2 * PANEL_HEIGHT));
         // More columns than panels collapses to one row.
         let paths = save_figure(&dir.0.join("wide"), "t", &panels[..1], 5).expect("save");
         assert_eq!(
             png_size(&paths[0]),
-            (PANEL_WIDTH, PANEL_HEIGHT + TITLE_HEIGHT)
+            (MIN_FIGURE_WIDTH, PANEL_HEIGHT + TITLE_HEIGHT)
         );
     }
 

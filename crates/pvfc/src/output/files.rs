@@ -14,6 +14,8 @@ pub const RUN_FILES: &[&str] = &[
     "summary.json",
     "joints.png",
     "joints.svg",
+    "torque.png",
+    "torque.svg",
     "control_error.png",
     "control_error.svg",
     "state_norm.png",

@@ -237,7 +237,7 @@ fn draw_scene(area: &Area<'_>, view: &View, scene: &Scene, k: usize) -> DrawResu
     }
     axes(cam, 2, false)?;
     // Target plate and object frame, desired pose.
-    let plate: Vec<(i32, i32)> = frame.points.iter().map(|x| p(x)).collect();
+    let plate: Vec<(i32, i32)> = frame.points.iter().map(p).collect();
     area.draw(&Polygon::new(
         plate.clone(),
         RGBColor(225, 225, 225).filled(),
@@ -253,7 +253,7 @@ fn draw_scene(area: &Area<'_>, view: &View, scene: &Scene, k: usize) -> DrawResu
     let path: Vec<(i32, i32)> = scene.frames[..=k].iter().map(|f| p(&f.hand.p)).collect();
     area.draw(&PathElement::new(path, RGBColor(160, 180, 220)))
         .map_err(err)?;
-    let arm: Vec<(i32, i32)> = frame.joints.iter().map(|x| p(x)).collect();
+    let arm: Vec<(i32, i32)> = frame.joints.iter().map(p).collect();
     area.draw(&PathElement::new(arm.clone(), ARM.stroke_width(4)))
         .map_err(err)?;
     for q in &arm {
@@ -367,7 +367,7 @@ fn draw_image(
     ))
     .map_err(err)?;
     area.draw(&Text::new(
-        "● f (true)   ○ f̄ (observer), dashed: f̄ path",
+        "● f (true)   ○ observer's prediction, dashed: its path",
         (6, size.1 as i32 - 18),
         ("sans-serif", 11).into_font().color(&INK),
     ))

@@ -2,7 +2,10 @@
 //! and other logged frame events, occlusions, target motion, the target lost, a divergence.
 
 use super::run::RunData;
+use crate::plot::EventMark;
+use crate::scenario::Setup;
 use crate::sim::TargetMotion;
+use serde_json::Value;
 
 /// Deadline-miss marks kept at most (the count is in the summary).
 const MAX_DEADLINE_MARKS: usize = 400;
@@ -31,8 +34,21 @@ fn logged_time(line: &str) -> Option<f64> {
 /// The marks of a run, from its summary's logs and counters, its trajectory (update time
 /// against the control period) and its scenario (occlusions, target path).
 pub fn marks(run: &RunData) -> Vec<Mark> {
+    marks_from(
+        &run.summary,
+        run.setup.as_ref(),
+        run.column("t").zip(run.column("update_us")),
+    )
+}
+
+/// The marks of a run from its summary (as JSON), its setup when known and its `(t, update_us)`
+/// columns when known (for deadline misses).
+pub fn marks_from(
+    s: &Value,
+    setup: Option<&Setup>,
+    update_times: Option<(&[f64], &[f64])>,
+) -> Vec<Mark> {
     let mut out = Vec::new();
-    let s = &run.summary;
     let lines = |key: &str| -> Vec<String> {
         s.pointer(key)
             .and_then(|v| v.as_array())
@@ -83,9 +99,9 @@ pub fn marks(run: &RunData) -> Vec<Mark> {
             text: format!("diverged: {what} not finite"),
         });
     }
-    if let Some(setup) = &run.setup {
+    if let Some(setup) = setup {
         let period_us = setup.sim.timing.control_period * 1e6;
-        if let (Some(t), Some(us)) = (run.column("t"), run.column("update_us")) {
+        if let Some((t, us)) = update_times {
             let mut kept = 0;
             for i in 0..us.len() {
                 // A row holds the last update's time until the next one: mark where it changes.
@@ -124,6 +140,30 @@ pub fn marks(run: &RunData) -> Vec<Mark> {
     }
     out.sort_by(|a, b| a.t.total_cmp(&b.t));
     out
+}
+
+/// The marks for the static figures: every kind but deadline misses, which depend on the
+/// machine in a deterministic run (the HTML report shows them).
+pub fn figure_marks(marks: &[Mark]) -> Vec<EventMark> {
+    marks
+        .iter()
+        .filter_map(|m| {
+            // Indices into plot::PALETTE.
+            let color = match m.kind {
+                "deadline" => return None,
+                "fallback" => 1,
+                "vision" | "occlusion" => 3,
+                "motion" => 2,
+                "lost" | "diverged" => 6,
+                _ => 5,
+            };
+            Some(EventMark {
+                x: m.t,
+                until: m.until,
+                color,
+            })
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -12,6 +12,6 @@ mod scene;
 
 pub use animate::{animate, AnimateOptions};
 pub use html::{html_report, report_html};
-pub use marks::{marks, Mark};
+pub use marks::{figure_marks, marks, marks_from, Mark};
 pub use run::RunData;
 pub use scene::{Frame3, Scene, SceneFrame, SceneStatic};

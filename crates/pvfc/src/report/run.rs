@@ -185,13 +185,15 @@ fn rebuild_scenario(dir: &Path, summary: &serde_json::Value) -> (Option<Setup>, 
                     dir.display()
                 ),
             ),
-            _ => return (
-                None,
-                format!(
+            _ => {
+                return (
+                    None,
+                    format!(
                     "no scene: {} has no scenario.toml and `{name}` is not an embedded scenario",
                     dir.display()
                 ),
-            ),
+                )
+            }
         }
     };
     match scenario.build() {

@@ -10,7 +10,7 @@ use crate::error::Error;
 use crate::lie::Pose;
 use crate::observer::VisualMotionObserver;
 use crate::vision::{
-    detect_blobs, features_to_pixels, render_frame, save_frame_with_detections, DetectSettings,
+    detect_blobs, features_to_pixels, render_frame, save_stamped_frame, DetectSettings,
     FeatureTracker, RenderSettings, VisionError, VisionFailure,
 };
 use nalgebra::DVector;
@@ -174,7 +174,7 @@ impl<'a> FrameSource<'a> {
                 .as_ref()
                 .map(|f| features_to_pixels(camera, f))
                 .unwrap_or_default();
-            save_frame_with_detections(&path, &image, &detection.blobs, &predicted)
+            save_stamped_frame(&path, &image, &detection.blobs, &predicted, t, index)
                 .map_err(|e| Error::output(&path, e))?;
             events.frames_saved += 1;
         }

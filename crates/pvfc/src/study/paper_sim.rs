@@ -671,7 +671,7 @@ fn write_figures(dir: &Path, rhc: &[Record], passivity: &[Record]) -> Result<Vec
     let fig6 = Panel {
         title: "‖x‖ of the true error state".into(),
         x_label: "t [s]".into(),
-        y_label: "‖x‖".into(),
+        y_label: "‖x‖ [mixed: rad/s, m, rad]".into(),
         series: vec![series(rhc, &rhc_label, LineStyle::Solid, 0, |r| {
             r.state_norm
         })],
@@ -683,11 +683,19 @@ fn write_figures(dir: &Path, rhc: &[Record], passivity: &[Record]) -> Result<Vec
         1,
     )?);
     const COLUMNS: [&str; 6] = ["er_px", "er_py", "er_pz", "er_rx", "er_ry", "er_rz"];
+    // A component that is identically zero in both runs (the planar arm's p_z, e_R,x, e_R,y)
+    // gets no panel; the title says which (the conventions of `output::plot_run`).
+    let zero = |i: usize| rhc.iter().chain(passivity).all(|r| r.e_r[i] == 0.0);
+    let dropped: Vec<&str> = (0..6)
+        .filter(|&i| zero(i))
+        .map(|i| ERROR_COMPONENTS[i])
+        .collect();
     let panels: Vec<Panel> = (0..6)
+        .filter(|&i| !zero(i))
         .map(|i| Panel {
             title: format!("{} ({})", COLUMNS[i], ERROR_COMPONENTS[i]),
             x_label: "t [s]".into(),
-            y_label: if i < 3 { "[m]".into() } else { "[-]".into() },
+            y_label: if i < 3 { "[m]".into() } else { "[rad]".into() },
             series: vec![
                 series(rhc, "receding horizon", LineStyle::Solid, 0, |r| r.e_r[i]),
                 series(passivity, "passivity law", LineStyle::Dashed, 1, |r| {
@@ -696,9 +704,14 @@ fn write_figures(dir: &Path, rhc: &[Record], passivity: &[Record]) -> Result<Vec
             ],
         })
         .collect();
+    let note = if dropped.is_empty() {
+        String::new()
+    } else {
+        format!(" ({} ≡ 0 in both runs, not drawn)", dropped.join(", "))
+    };
     files.extend(save_fig(
         &dir.join("fig7"),
-        &format!("Fig. 7: actual control error e_r, {rhc_label} vs passivity law"),
+        &format!("Fig. 7: actual control error e_r, {rhc_label} vs passivity law{note}"),
         &panels,
         3,
     )?);

@@ -338,6 +338,18 @@ pub fn save_frame_with_detections(
     blobs: &[Blob],
     predicted: &[[f64; 2]],
 ) -> Result<(), VisionError> {
+    annotated(path, image, blobs, predicted)?
+        .save(path)
+        .map_err(|e| VisionError::image(path, e))
+}
+
+/// The frame in colour with the markers of [`save_frame_with_detections`].
+fn annotated(
+    path: &Path,
+    image: &GrayImage,
+    blobs: &[Blob],
+    predicted: &[[f64; 2]],
+) -> Result<RgbImage, VisionError> {
     if image.width() == 0 || image.height() == 0 {
         return Err(VisionError::image(path, "the frame is empty"));
     }
@@ -363,5 +375,68 @@ pub fn save_frame_with_detections(
     for &q in predicted {
         draw_cross(&mut rgb, q, 4, Rgb([0, 80, 255]), true);
     }
-    rgb.save(path).map_err(|e| VisionError::image(path, e))
+    Ok(rgb)
+}
+
+/// [`save_frame_with_detections`] stamped with the frame's time `t` and index at the top and a
+/// legend of its markers at the bottom.
+pub fn save_stamped_frame(
+    path: &Path,
+    image: &GrayImage,
+    blobs: &[Blob],
+    predicted: &[[f64; 2]],
+    t: f64,
+    index: usize,
+) -> Result<(), VisionError> {
+    use plotters::prelude::*;
+    let marked = annotated(path, image, blobs, predicted)?;
+    let (w, h) = (image.width(), image.height());
+    if w < 200 || h < 60 {
+        // Too small for text: the markers alone.
+        return marked.save(path).map_err(|e| VisionError::image(path, e));
+    }
+    if !crate::font::ensure_font() {
+        return Err(VisionError::image(
+            path,
+            "the embedded font could not be loaded",
+        ));
+    }
+    let mut rgb = marked.into_raw();
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
+        let draw = || -> Result<(), String> {
+            let e = |e: DrawingAreaErrorKind<_>| e.to_string();
+            let band = WHITE.mix(0.8).filled();
+            root.draw(&Rectangle::new([(0, 0), (w as i32, 20)], band))
+                .map_err(e)?;
+            root.draw(&Rectangle::new(
+                [(0, h as i32 - 20), (w as i32, h as i32)],
+                band,
+            ))
+            .map_err(e)?;
+            let font = |c: RGBColor| (crate::font::FONT_FAMILY, 14).into_font().color(&c);
+            root.draw(&Text::new(
+                format!("t = {t:.4} s   frame {index}"),
+                (6, 3),
+                font(BLACK),
+            ))
+            .map_err(e)?;
+            let y = h as i32 - 17;
+            let mut x = 6;
+            for (text, colour) in [
+                ("□ detected dot", RGBColor(0, 150, 0)),
+                ("+ its centroid", RGBColor(220, 0, 0)),
+                ("× predicted f̄ (observer)", RGBColor(0, 80, 255)),
+            ] {
+                root.draw(&Text::new(text, (x, y), font(colour)))
+                    .map_err(e)?;
+                x += 10 + 8 * text.chars().count() as i32;
+            }
+            root.present().map_err(|e| e.to_string())
+        };
+        draw().map_err(|m| VisionError::image(path, m))?;
+    }
+    let stamped = RgbImage::from_raw(w, h, rgb)
+        .ok_or_else(|| VisionError::image(path, "internal: frame buffer size"))?;
+    stamped.save(path).map_err(|e| VisionError::image(path, e))
 }
