@@ -463,11 +463,6 @@ fn simulate_command(args: &SimulateArgs) -> Result<i32> {
     let stop = stop_flag();
     options.stop = Some(stop.clone());
 
-    // The scenario as run (overrides applied), so that `pvfc report` can rebuild its kinematics.
-    pvfc::output::AtomicFile::write_all_to(
-        &args.out.join("scenario.toml"),
-        scenario.to_toml().as_bytes(),
-    )?;
     let joints = setup.world.q0.len();
     let expected = (setup.sim.duration / setup.sim.timing.servo_period).ceil() as usize + 1;
     let trajectory = TrajectoryWriter::create(&args.out.join("trajectory.csv"), joints)?;
@@ -494,6 +489,12 @@ fn simulate_command(args: &SimulateArgs) -> Result<i32> {
     let result = result?;
     let (trajectory, plotted) = sink;
     trajectory.finish()?;
+    // The scenario as run (overrides applied), so that `pvfc report` can rebuild its
+    // kinematics; written after the run, so that a killed run leaves no file of a run behind.
+    pvfc::output::AtomicFile::write_all_to(
+        &args.out.join("scenario.toml"),
+        scenario.to_toml().as_bytes(),
+    )?;
     let report = controller.report();
     let summary = Summary::new(&setup, controller.name(), &result, report.clone());
     if !args.no_plots {

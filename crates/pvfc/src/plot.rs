@@ -135,6 +135,8 @@ pub struct EventMark {
     pub until: Option<f64>,
     /// Index into [`PALETTE`].
     pub color: usize,
+    /// What happened (one legend entry per distinct label).
+    pub label: String,
 }
 
 /// The width in pixels of a figure of `cols` columns.
@@ -621,7 +623,7 @@ fn draw_panel<DB: DrawingBackend>(
     }
 
     if let Some(legend) = legend {
-        draw_legend(&legend, p)?;
+        draw_legend(&legend, p, marks)?;
     }
     Ok(())
 }
@@ -631,6 +633,7 @@ fn draw_panel<DB: DrawingBackend>(
 fn draw_legend<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     p: &PreparedPanel<'_>,
+    marks: &[EventMark],
 ) -> Result<(), String> {
     let font = TextStyle::from((FONT_FAMILY, 14).into_font())
         .color(&BLACK)
@@ -653,6 +656,42 @@ fn draw_legend<DB: DrawingBackend>(
         }
         area.draw(&Text::new(
             label.to_string(),
+            (LEGEND_SAMPLE + 10, y),
+            font.clone(),
+        ))
+        .map_err(msg)?;
+        y += 20;
+    }
+    // The marks on this panel's range, one entry per kind: a band or a line sample.
+    let (x0, x1) = p.x_range;
+    let mut seen: Vec<&str> = Vec::new();
+    for m in marks {
+        let visible = m
+            .until
+            .map_or((x0..=x1).contains(&m.x), |u| u >= x0 && m.x <= x1);
+        if !visible || seen.contains(&m.label.as_str()) {
+            continue;
+        }
+        seen.push(&m.label);
+        let colour = palette_color(m.color);
+        if m.until.is_some() {
+            area.draw(&Rectangle::new(
+                [(4, y - 6), (4 + LEGEND_SAMPLE, y + 6)],
+                colour.mix(0.25).filled(),
+            ))
+            .map_err(msg)?;
+        } else {
+            area.draw(&PathElement::new(
+                vec![
+                    (4 + LEGEND_SAMPLE / 2, y - 7),
+                    (4 + LEGEND_SAMPLE / 2, y + 7),
+                ],
+                colour.stroke_width(2),
+            ))
+            .map_err(msg)?;
+        }
+        area.draw(&Text::new(
+            m.label.clone(),
             (LEGEND_SAMPLE + 10, y),
             font.clone(),
         ))
@@ -919,6 +958,36 @@ mod tests {
             .filter(|l| l.contains("<polyline") && l.contains("#D55E00"))
             .count();
         assert!(dashed > 20, "only {dashed} dashed strokes");
+    }
+
+    #[test]
+    fn marks_in_range_are_drawn_and_named_in_the_legend() {
+        let dir = TempDir::new("marks");
+        let mark = |x: f64, until: Option<f64>, label: &str| EventMark {
+            x,
+            until,
+            color: 1,
+            label: label.into(),
+        };
+        let marks = [
+            mark(2.0, None, "fallback here"),
+            mark(3.0, Some(4.0), "target moving"),
+            mark(2.5, None, "fallback here"),
+            mark(500.0, None, "out of range"),
+        ];
+        let paths =
+            save_figure_marked(&dir.0.join("m"), "marks", &demo_panels(), 2, &marks).expect("save");
+        assert_outputs(&paths, &["fallback here", "target moving"]);
+        let svg = std::fs::read_to_string(&paths[1]).expect("svg");
+        assert!(
+            !svg.contains("out of range"),
+            "a mark outside the data is not drawn"
+        );
+        assert_eq!(
+            svg.matches("fallback here").count(),
+            2,
+            "one legend entry per kind and panel"
+        );
     }
 
     #[test]

@@ -149,18 +149,21 @@ pub fn figure_marks(marks: &[Mark]) -> Vec<EventMark> {
         .iter()
         .filter_map(|m| {
             // Indices into plot::PALETTE.
-            let color = match m.kind {
+            let (color, label) = match m.kind {
                 "deadline" => return None,
-                "fallback" => 1,
-                "vision" | "occlusion" => 3,
-                "motion" => 2,
-                "lost" | "diverged" => 6,
-                _ => 5,
+                "fallback" => (1, "fallback (CLF law)"),
+                "vision" => (3, "vision failure"),
+                "occlusion" => (3, "occlusion"),
+                "motion" => (2, "target moving"),
+                "lost" => (6, "target lost"),
+                "diverged" => (6, "diverged"),
+                _ => (5, "frame event"),
             };
             Some(EventMark {
                 x: m.t,
                 until: m.until,
                 color,
+                label: label.into(),
             })
         })
         .collect()

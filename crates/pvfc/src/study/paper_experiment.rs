@@ -561,31 +561,35 @@ fn fig9(out: &Path, rec: &[Record]) -> Result<[PathBuf; 2], Error> {
                 ),
             ],
         },
+        // Radians and metres on separate axes (the conventions of `output::plot_run`).
         Panel {
-            title: "hand yaw q1 + q2 and position error".into(),
+            title: "hand yaw q1 + q2".into(),
             x_label: "t [s]".into(),
-            y_label: "[rad], [m]".into(),
-            series: vec![
-                s(
-                    "yaw q1 + q2",
-                    LineStyle::Solid,
-                    0,
-                    rec.iter().map(yaw).collect(),
-                ),
-                s(
-                    "‖p_er‖ × 10",
-                    LineStyle::Solid,
-                    2,
-                    rec.iter().map(|r| 10.0 * position_error(r)).collect(),
-                ),
-            ],
+            y_label: "[rad]".into(),
+            series: vec![s(
+                "yaw q1 + q2",
+                LineStyle::Solid,
+                0,
+                rec.iter().map(yaw).collect(),
+            )],
+        },
+        Panel {
+            title: "position error ‖p_er‖".into(),
+            x_label: "t [s]".into(),
+            y_label: "[m]".into(),
+            series: vec![s(
+                "‖p_er‖",
+                LineStyle::Solid,
+                2,
+                rec.iter().map(position_error).collect(),
+            )],
         },
     ];
     save_fig(
         &out.join("fig9"),
         "Fig. 9: hand g_wh vs target g_wo (receding horizon, T = 11.2 ms, N = 2)",
         &panels,
-        3,
+        2,
     )
 }
 

@@ -426,7 +426,7 @@ pub fn save_stamped_frame(
             for (text, colour) in [
                 ("□ detected dot", RGBColor(0, 150, 0)),
                 ("+ its centroid", RGBColor(220, 0, 0)),
-                ("× predicted f̄ (observer)", RGBColor(0, 80, 255)),
+                ("× predicted features (observer)", RGBColor(0, 80, 255)),
             ] {
                 root.draw(&Text::new(text, (x, y), font(colour)))
                     .map_err(e)?;
