@@ -183,6 +183,28 @@ fn a_run_and_two_overlaid_runs_make_self_contained_reports() {
 }
 
 #[test]
+fn a_pixels_mode_report_holds_the_camera_frames() {
+    let dir = temp_dir("pixels");
+    let run = dir.path().join("pixels");
+    simulate(&run, &["--vision", "pixels", "--report"]);
+    let html = std::fs::read_to_string(run.join("report.html")).expect("report");
+    let data = check_page(&html);
+    let frames = data[0]["camera_frames"]["frames"]
+        .as_array()
+        .expect("camera frames in pixels mode");
+    assert!((2..=30).contains(&frames.len()), "{} frames", frames.len());
+    for f in frames {
+        // Base64 of the PNG signature.
+        assert!(f["png"].as_str().expect("png").starts_with("iVBORw0KGgo"));
+    }
+    // A points-mode run has none.
+    let points = dir.path().join("points");
+    simulate(&points, &["--report"]);
+    let html = std::fs::read_to_string(points.join("report.html")).expect("report");
+    assert!(check_page(&html)[0]["camera_frames"].is_null());
+}
+
+#[test]
 fn the_page_runs_in_a_headless_browser_without_errors() {
     let Some(browser) = ["chromium", "chromium-browser", "google-chrome"]
         .into_iter()

@@ -659,6 +659,14 @@
   }
 
   // ---------- the image plane ----------
+  // A pixels-mode run's camera frames (re-rendered at the true pose, half size), decoded once.
+  const framesRun = RUNS.find((r) => r.camera_frames && r.camera_frames.frames.length);
+  const cameraFrames = framesRun ? framesRun.camera_frames.frames.map((f) => {
+    const img = new Image();
+    img.addEventListener("load", () => drawImage());
+    img.setAttribute("src", "data:image/png;base64," + f.png);
+    return { t: f.t, img };
+  }) : [];
   function drawImage() {
     const c = document.getElementById("image");
     const w = 640, h = 480;
@@ -687,6 +695,14 @@
     ctx.beginPath(); ctx.rect(m.l, m.t, (win[2] - win[0]) * s, (win[3] - win[1]) * s); ctx.clip();
     ctx.strokeStyle = "#eee"; ctx.fillStyle = "#333"; ctx.lineWidth = 1;
     ctx.textAlign = "center"; ctx.textBaseline = "top";
+    if (cameraFrames.length) {
+      const f = cameraFrames[indexAt(cameraFrames.map((c) => c.t), state.t)];
+      if (f.img.complete && f.img.naturalWidth) {
+        ctx.globalAlpha = 0.75;
+        ctx.drawImage(f.img, X(0), Y(0), size[0] * s, size[1] * s);
+        ctx.globalAlpha = 1;
+      }
+    }
     const bottom = Y(win[3]);
     ctx.restore();
     ctx.strokeStyle = "#e6e6e6"; ctx.fillStyle = "#333"; ctx.lineWidth = 1;

@@ -306,7 +306,11 @@ fn run_payload(run: &RunData) -> Value {
         .and_then(|s| Scene::of(run, s, SCENE_FRAMES))
         .and_then(|s| serde_json::to_value(s).ok())
         .unwrap_or(Value::Null);
+    let camera_frames = setup
+        .and_then(|s| super::frames::rendered_frames(run, s, super::frames::REPORT_FRAMES))
+        .unwrap_or(Value::Null);
     json!({
+        "camera_frames": camera_frames,
         "label": run.label(),
         "dir": run.dir.display().to_string(),
         "scenario": run.summary_str("scenario"),

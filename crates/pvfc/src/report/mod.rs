@@ -5,6 +5,7 @@
 //! run's `scenario.toml` ([`Scene`]).
 
 mod animate;
+mod frames;
 mod html;
 mod marks;
 mod run;
