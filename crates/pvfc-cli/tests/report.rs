@@ -204,9 +204,9 @@ fn a_pixels_mode_report_holds_the_camera_frames() {
     assert!(check_page(&html)[0]["camera_frames"].is_null());
 }
 
-#[test]
-fn the_page_runs_in_a_headless_browser_without_errors() {
-    let Some(browser) = ["chromium", "chromium-browser", "google-chrome"]
+/// A headless Chromium, if one is installed.
+fn browser() -> Option<&'static str> {
+    ["chromium", "chromium-browser", "google-chrome"]
         .into_iter()
         .find(|b| {
             Command::new(b)
@@ -214,14 +214,12 @@ fn the_page_runs_in_a_headless_browser_without_errors() {
                 .output()
                 .is_ok_and(|o| o.status.success())
         })
-    else {
-        eprintln!("no headless Chromium: the page was not run in a browser");
-        return;
-    };
-    let dir = temp_dir("browser");
-    let run = dir.path().join("run");
-    simulate(&run, &["--report"]);
-    let page = run.join("report.html");
+}
+
+/// Opens `page` in the browser: the script finishes without console errors, builds every
+/// canvas, draws in under 2 s and passes its own interaction self-test; screenshots at the
+/// start and later in the animation are drawn (not blank) and differ.
+fn check_in_browser(browser: &str, page: &Path, later: f64, shots: &Path) {
     let o = Command::new(browser)
         .args([
             "--headless",
@@ -229,9 +227,10 @@ fn the_page_runs_in_a_headless_browser_without_errors() {
             "--disable-gpu",
             "--enable-logging=stderr",
             "--v=0",
+            "--window-size=1600,1400",
             "--dump-dom",
         ])
-        .arg(format!("file://{}#t=0.2", page.display()))
+        .arg(format!("file://{}#selftest", page.display()))
         .output()
         .expect("runs the browser");
     let dom = String::from_utf8_lossy(&o.stdout);
@@ -247,7 +246,6 @@ fn the_page_runs_in_a_headless_browser_without_errors() {
             "console error: {line}"
         );
     }
-    // The summary table and every plot were built, in well under 2 s.
     assert!(dom.contains("<table class=\"summary\">"));
     assert!(
         dom.matches("<canvas").count() >= 2 + 2 * 15,
@@ -257,32 +255,56 @@ fn the_page_runs_in_a_headless_browser_without_errors() {
         .parse()
         .expect("a time");
     assert!(load_ms < 2000.0, "the page took {load_ms} ms to draw");
-    // Screenshots at the start and later in the animation: drawn (not a blank page) and
-    // different (the arm, the cursor and the image-plane markers moved).
+    // Zoom, wheel, pan, reset, hover, legend toggles, seeking and orbiting, by the page's own
+    // handlers.
+    assert_eq!(between(&dom, "data-selftest=\"", "\""), "ok");
     let shot = |t: f64, name: &str| -> Vec<u8> {
-        let png = dir.path().join(name);
+        let png = shots.join(name);
         Command::new(browser)
             .args([
                 "--headless",
                 "--no-sandbox",
                 "--disable-gpu",
                 "--hide-scrollbars",
+                "--window-size=1600,1400",
             ])
             .arg(format!("--screenshot={}", png.display()))
-            .arg("--window-size=1600,1400")
             .arg(format!("file://{}#t={t}", page.display()))
             .output()
             .expect("runs the browser");
         std::fs::read(&png).expect("a screenshot")
     };
-    let (start, later) = (shot(0.0, "start.png"), shot(0.25, "later.png"));
+    let (start, moved) = (shot(0.0, "start.png"), shot(later, "later.png"));
     assert!(
-        start.len() > 50_000 && later.len() > 50_000,
+        start.len() > 50_000 && moved.len() > 50_000,
         "blank screenshots? {} and {} bytes",
         start.len(),
-        later.len()
+        moved.len()
     );
-    assert_ne!(start, later, "advancing the animation changed nothing");
+    assert_ne!(start, moved, "advancing the animation changed nothing");
+}
+
+#[test]
+fn the_pages_run_in_a_headless_browser_without_errors() {
+    let Some(browser) = browser() else {
+        eprintln!("no headless Chromium: the page was not run in a browser");
+        return;
+    };
+    let dir = temp_dir("browser");
+    let (rhc, passivity) = (dir.path().join("rhc"), dir.path().join("passivity"));
+    simulate(&rhc, &["--report"]);
+    simulate(&passivity, &["--controller", "passivity"]);
+    check_in_browser(browser, &rhc.join("report.html"), 0.25, &rhc);
+    let both = dir.path().join("both.html");
+    run_ok(
+        pvfc()
+            .arg("report")
+            .arg(&rhc)
+            .arg(&passivity)
+            .arg("--out")
+            .arg(&both),
+    );
+    check_in_browser(browser, &both, 0.25, &passivity);
 }
 
 #[test]

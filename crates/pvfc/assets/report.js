@@ -791,6 +791,64 @@
     document.getElementById("image-zoom").addEventListener("change", drawImage);
   }
 
+  // `#selftest` in the address drives the page's own handlers with synthetic events (drag to
+  // zoom, wheel, double-click, shift-drag to pan, hover, legend toggle, click to seek, the
+  // slider, orbiting the scene) and writes what failed, or "ok", to body[data-selftest].
+  function selftest() {
+    const fail = [];
+    const check = (ok, what) => { if (!ok) fail.push(what); };
+    const p = plots.find((q) => !q.empty);
+    if (!p || !(tMax > 0)) return "no plot to test";
+    const rect = p.overlay.getBoundingClientRect();
+    const at = (t) => ({ clientX: rect.left + p.xOf(t), clientY: rect.top + p.h / 2, bubbles: true });
+    const mouse = (target, type, opts) => target.dispatchEvent(new MouseEvent(type, Object.assign({ button: 0 }, opts)));
+    const near = (a, b) => Math.abs(a - b) <= 0.02 * tMax;
+    setView(0, tMax);
+    mouse(p.overlay, "mousedown", at(0.25 * tMax));
+    mouse(window, "mousemove", at(0.5 * tMax));
+    mouse(window, "mouseup", at(0.5 * tMax));
+    check(near(state.v0, 0.25 * tMax) && near(state.v1, 0.5 * tMax), "drag to zoom: view " + state.v0 + ".." + state.v1);
+    const span = state.v1 - state.v0;
+    p.overlay.dispatchEvent(new WheelEvent("wheel", Object.assign(at((state.v0 + state.v1) / 2), { deltaY: 100, cancelable: true })));
+    check(state.v1 - state.v0 > 1.2 * span, "wheel zooms out");
+    const before = state.v0;
+    mouse(p.overlay, "mousedown", Object.assign(at(state.v0 + 0.5 * (state.v1 - state.v0)), { shiftKey: true }));
+    const moved = at(state.v0 + 0.5 * (state.v1 - state.v0));
+    moved.clientX -= 100;
+    mouse(window, "mousemove", moved);
+    mouse(window, "mouseup", moved);
+    check(state.v0 > before, "shift-drag pans");
+    mouse(p.overlay, "dblclick", at(state.v0));
+    check(state.v0 === 0 && near(state.v1, tMax), "double-click resets");
+    mouse(p.overlay, "mousemove", at(0.3 * tMax));
+    check(state.hover && state.hover.plot === p && near(state.hover.t, 0.3 * tMax), "hover readout");
+    mouse(p.overlay, "mouseleave", at(0.3 * tMax));
+    const button = p.overlay.closest(".panel").querySelector(".legend button");
+    const col = Object.keys(p.visible)[0];
+    button.click();
+    check(p.visible[col] === false && button.classList.contains("off"), "legend hides a series");
+    button.click();
+    check(p.visible[col] === true, "legend shows it again");
+    mouse(p.overlay, "mousedown", at(0.6 * tMax));
+    mouse(window, "mouseup", at(0.6 * tMax));
+    check(near(state.t, 0.6 * tMax), "click moves the animation: t = " + state.t);
+    slider.value = "250";
+    slider.dispatchEvent(new Event("input"));
+    check(near(state.t, 0.25 * tMax), "the slider sets the time");
+    if (sceneRuns.length) {
+      const sc = document.getElementById("scene").getBoundingClientRect();
+      const yaw = view.yaw;
+      mouse(document.getElementById("scene"), "mousedown", { clientX: sc.left + 100, clientY: sc.top + 100 });
+      mouse(window, "mousemove", { clientX: sc.left + 160, clientY: sc.top + 120 });
+      mouse(window, "mouseup", { clientX: sc.left + 160, clientY: sc.top + 120 });
+      check(view.yaw !== yaw, "dragging the scene orbits it");
+      resetView();
+    }
+    setView(0, tMax);
+    setTime(0);
+    return fail.length ? fail.join("; ") : "ok";
+  }
+
   function main() {
     buildHeader();
     buildPlots();
@@ -799,6 +857,7 @@
     // `#t=1.5` in the address opens the report at that time (also how a test advances it).
     const m = /t=([0-9.eE+-]+)/.exec(window.location.hash);
     setTime(m ? Number(m[1]) : 0);
+    if (/selftest/.test(window.location.hash)) document.body.setAttribute("data-selftest", selftest());
     // Milliseconds from the start of navigation to a drawn page.
     document.body.setAttribute("data-load-ms", String(Math.round(performance.now())));
     document.body.setAttribute("data-ready", "1");
