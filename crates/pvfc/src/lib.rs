@@ -35,6 +35,7 @@
 //! | §9 | [`scenario`] | TOML scenarios, validation, building the world and the settings |
 //! | §9–10 | [`study`] | the paper's reproductions, `pvfc solve`, figures of merit |
 //! | — | [`plot`], [`output`] | figures; CSV, the typed summary, the standard plots |
+//! | — | [`report`] | a finished run read back: the HTML report (plots, image plane, animated scene), the GIF |
 //!
 //! Dependencies point one way, in the order of that table (the error type and the scalar below
 //! everything); the solver crate `cgmres` knows nothing of robots.
@@ -44,12 +45,14 @@ pub mod camera;
 pub mod control;
 pub mod error;
 pub mod error_system;
+mod font;
 pub mod histogram;
 pub mod lie;
 pub mod observer;
 pub mod ocp;
 pub mod output;
 pub mod plot;
+pub mod report;
 pub mod robot;
 pub mod scalar;
 pub mod scenario;

@@ -14,10 +14,14 @@ pub const RUN_FILES: &[&str] = &[
     "summary.json",
     "joints.png",
     "joints.svg",
+    "torque.png",
+    "torque.svg",
     "control_error.png",
     "control_error.svg",
     "state_norm.png",
     "state_norm.svg",
+    "scenario.toml",
+    "report.html",
 ];
 
 /// The temporary name of `path`: `.<name>.tmp-<pid>` beside it.
