@@ -10,18 +10,17 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use print::{out, warn};
-use pvfc::control::{Controller, ControllerReport, Deadline};
+use pvfc::control::{ControllerKind, ControllerReport, Deadline};
 use pvfc::output::{prepare_output_dir, Decimated, Summary, TrajectoryWriter};
-use pvfc::scenario::{Scenario, Setup, EMBEDDED};
-use pvfc::sim::{simulate_with, RunResult, RunStatus, SaveFrames, SimOptions, VisionMode};
+use pvfc::run::{expected_records, run_setup, PLOT_POINTS};
+use pvfc::scenario::{Overrides, Scenario, Setup, EMBEDDED};
+use pvfc::sim::{RunResult, RunStatus, SaveFrames, SimOptions, VisionMode};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 /// Exit code of a run stopped by SIGINT/SIGTERM (128 + SIGINT).
 const INTERRUPTED: i32 = 130;
-/// Points a plot of a long run is drawn from, at most (about).
-const PLOT_POINTS: usize = 20_000;
 
 #[derive(Parser)]
 #[command(
@@ -214,27 +213,22 @@ struct RhcArgs {
 }
 
 impl RhcArgs {
-    fn apply(&self, s: &mut Scenario) {
-        if let Some(v) = self.horizon {
-            s.rhc.horizon = v;
-        }
-        if let Some(v) = self.steps {
-            s.rhc.steps = v;
-        }
-        if let Some(v) = self.rho {
-            s.weights.rho = v;
-        }
-        if let Some(v) = self.kmax {
-            s.rhc.kmax = v;
-        }
-        if let Some(v) = self.zeta {
-            s.rhc.zeta = Some(v);
-        }
-        if self.real_time {
-            s.rhc.deadline = Deadline::WallClock;
-        }
-        if self.no_deadline_fallback {
-            s.rhc.deadline = Deadline::Ignore;
+    /// The library's overrides of these flags.
+    fn overrides(&self) -> Overrides {
+        Overrides {
+            horizon: self.horizon,
+            steps: self.steps,
+            rho: self.rho,
+            kmax: self.kmax,
+            zeta: self.zeta,
+            deadline: if self.real_time {
+                Some(Deadline::WallClock)
+            } else if self.no_deadline_fallback {
+                Some(Deadline::Ignore)
+            } else {
+                None
+            },
+            ..Overrides::default()
         }
     }
 }
@@ -317,13 +311,11 @@ fn run() -> Result<i32> {
     }
 }
 
-fn load_scenario(name: &str, duration: Option<f64>, rhc: &RhcArgs) -> Result<Scenario> {
+fn load_scenario(name: &str, overrides: &Overrides) -> Result<Scenario> {
     let mut s = Scenario::load(name).with_context(|| format!("loading scenario `{name}`"))?;
-    rhc.apply(&mut s);
-    if let Some(d) = duration {
-        s.duration = d;
-    }
-    s.validate().context("checking the scenario")?;
+    overrides
+        .apply(&mut s)
+        .context("checking the scenario with the command line's overrides")?;
     Ok(s)
 }
 
@@ -353,16 +345,15 @@ fn stop_flag() -> Arc<AtomicBool> {
 }
 
 fn simulate_command(args: &SimulateArgs) -> Result<i32> {
-    let mut scenario = load_scenario(&args.scenario, args.duration, &args.rhc)?;
-    if let Some(v) = args.vision {
-        scenario.vision = match v {
+    let overrides = Overrides {
+        duration: args.duration,
+        vision: args.vision.map(|v| match v {
             VisionArg::Points => VisionMode::Points,
             VisionArg::Pixels => VisionMode::Pixels,
-        };
-        scenario
-            .validate()
-            .context("checking the scenario with the --vision override")?;
-    }
+        }),
+        ..args.rhc.overrides()
+    };
+    let scenario = load_scenario(&args.scenario, &overrides)?;
     let mut options = SimOptions {
         keep_records: false,
         ..SimOptions::default()
@@ -398,9 +389,9 @@ fn simulate_command(args: &SimulateArgs) -> Result<i32> {
             ));
         }
     }
-    let mut controller: Box<dyn Controller> = match args.controller {
-        ControllerArg::Passivity => Box::new(setup.passivity_controller()),
-        ControllerArg::Rhc => Box::new(setup.rhc_controller()?),
+    let kind = match args.controller {
+        ControllerArg::Passivity => ControllerKind::Passivity,
+        ControllerArg::Rhc => ControllerKind::Rhc,
     };
     // The output folder is checked before the run, not after it.
     prepare_output_dir(&args.out, args.force).context("preparing the output folder")?;
@@ -408,48 +399,38 @@ fn simulate_command(args: &SimulateArgs) -> Result<i32> {
     options.stop = Some(stop.clone());
 
     let joints = setup.world.q0.len();
-    let expected = (setup.sim.duration / setup.sim.timing.servo_period).ceil() as usize + 1;
     let trajectory = TrajectoryWriter::create(&args.out.join("trajectory.csv"), joints)?;
-    let mut sink = (trajectory, Decimated::new(expected, PLOT_POINTS));
+    let mut sink = (
+        trajectory,
+        Decimated::new(expected_records(&setup), PLOT_POINTS),
+    );
     let started = std::time::Instant::now();
-    let pb = progress_bar(&format!("{} / {}", setup.name, controller.name()));
+    let pb = progress_bar(&format!("{} / {}", setup.name, kind.name()));
     pb.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     let mut shown = false;
-    let result = simulate_with(
-        &setup.world,
-        &setup.sim,
-        controller.as_mut(),
-        &options,
-        Some(&mut sink),
-        |f| {
-            if !shown && started.elapsed().as_secs_f64() > 1.0 {
-                pb.set_draw_target(indicatif::ProgressDrawTarget::stderr());
-                shown = true;
-            }
-            pb.set_position((f * 1000.0) as u64);
-        },
-    );
+    let run = run_setup(&setup, kind, &options, Some(&mut sink), |f| {
+        if !shown && started.elapsed().as_secs_f64() > 1.0 {
+            pb.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+            shown = true;
+        }
+        pb.set_position((f * 1000.0) as u64);
+    });
     pb.finish_and_clear();
-    let result = result?;
+    let run = run?;
     let (trajectory, plotted) = sink;
     trajectory.finish()?;
-    let report = controller.report();
     if !args.no_plots {
-        pvfc::output::plot_run(
-            &args.out,
-            &format!("{} / {}", setup.name, controller.name()),
-            &plotted.into_records(),
-        )?;
+        pvfc::output::plot_run(&args.out, &run.title, &plotted.into_records())?;
     }
     // The summary last: a folder with a summary.json holds a finished run of this status.
-    let summary = Summary::new(&setup, controller.name(), &result, report.clone());
-    pvfc::output::write_summary(&args.out.join("summary.json"), &summary)?;
+    let (result, summary) = (&run.result, &run.summary);
+    pvfc::output::write_summary(&args.out.join("summary.json"), summary)?;
     print_run(
         &setup,
-        controller.name(),
-        &result,
-        &summary,
-        &report,
+        &summary.controller,
+        result,
+        summary,
+        &summary.controller_report,
         &options,
         &args.out,
     )?;
@@ -586,22 +567,16 @@ fn print_run(
 }
 
 fn solve_command(args: &SolveArgs) -> Result<()> {
-    let overrides = RhcArgs {
+    let overrides = Overrides {
         horizon: args.horizon,
         steps: args.steps,
         rho: args.rho,
-        ..RhcArgs::default()
+        random_starts: args.random_starts,
+        seed: args.seed,
+        require_minimum: args.require_minimum,
+        ..Overrides::default()
     };
-    let mut scenario = load_scenario(&args.scenario, None, &overrides)?;
-    let init = &mut scenario.rhc.initial_solve;
-    if let Some(r) = args.random_starts {
-        init.random_starts = r;
-    }
-    if let Some(s) = args.seed {
-        init.seed = s;
-    }
-    init.require_minimum |= args.require_minimum;
-    scenario.validate().context("checking the scenario")?;
+    let scenario = load_scenario(&args.scenario, &overrides)?;
     let setup = scenario.build()?;
     let solution = pvfc::study::solve::solve_scenario_at(&setup, args.at).with_context(|| {
         format!(
@@ -619,68 +594,21 @@ fn solve_command(args: &SolveArgs) -> Result<()> {
 }
 
 fn robot_show(model: &str, q: Option<Vec<f64>>, dq: Option<Vec<f64>>) -> Result<()> {
-    use pvfc::robot::Manipulator;
-    let chain = pvfc::scenario::ChainSpec {
-        source: model.to_string(),
-        tool: None,
-        gravity: None,
-        limits: None,
-    }
-    .build()
-    .with_context(|| format!("model `{model}`"))?;
+    use pvfc::robot::{joint_vector, Manipulator, RobotQuantities};
+    let chain =
+        pvfc::scenario::ChainSpec::load_model(model).with_context(|| format!("model `{model}`"))?;
     let n = chain.dof();
-    let vec_of = |v: Option<Vec<f64>>, flag: &str| -> Result<nalgebra::DVector<f64>> {
-        let v = v.unwrap_or_else(|| vec![0.0; n]);
-        if v.len() != n {
-            bail!(
-                "--{flag} needs {n} comma-separated values for `{model}`, got {}",
-                v.len()
-            );
-        }
-        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-            bail!("--{flag}[{i}] is not a finite number");
-        }
-        Ok(nalgebra::DVector::from_vec(v))
-    };
-    let q = vec_of(q, "q")?;
-    let dq = vec_of(dq, "dq")?;
-    let m = chain.mass_matrix(&q);
-    let rows = |a: &nalgebra::DMatrix<f64>| -> Vec<Vec<f64>> {
-        a.row_iter().map(|r| r.iter().copied().collect()).collect()
-    };
-    let hand = chain.forward_kinematics(&q).to_homogeneous();
-    let hand_rows: Vec<Vec<f64>> = hand
-        .row_iter()
-        .map(|r| r.iter().copied().collect())
-        .collect();
-    let json = serde_json::json!({
-        "model": model,
-        "dof": n,
-        "q": q.as_slice(),
-        "dq": dq.as_slice(),
-        "mass_matrix": rows(&m),
-        "gravity": chain.gravity_torque(&q).as_slice(),
-        "coriolis_times_dq": (chain.coriolis_matrix(&q, &dq) * &dq).as_slice(),
-        "hand_pose": hand_rows,
-        "joint_limits": chain.joint_limits(),
-    });
+    let q = joint_vector("q", model, n, q.as_deref()).context("--q")?;
+    let dq = joint_vector("dq", model, n, dq.as_deref()).context("--dq")?;
+    let json = RobotQuantities::at(&chain, model, &q, &dq);
     out(&(serde_json::to_string_pretty(&json)? + "\n"))
 }
 
 fn track_command(args: &TrackArgs) -> Result<()> {
-    let setup = load_scenario(&args.scenario, None, &RhcArgs::default())?.build()?;
-    let gain = match args.gain.as_deref() {
-        None => setup.passivity.k_e,
-        Some([k]) => [*k; 6],
-        Some(k) if k.len() == 6 => std::array::from_fn(|i| k[i]),
-        Some(k) => bail!("--gain takes one value or six, got {}", k.len()),
-    };
-    let settings = pvfc::vision::TrackSettings {
-        gain,
-        frame_period: args.frame_period.unwrap_or(setup.sim.timing.camera_period),
-        skip_unreadable: !args.strict,
-        ..Default::default()
-    };
+    let setup = load_scenario(&args.scenario, &Overrides::default())?.build()?;
+    let settings = setup
+        .track_settings(args.gain.as_deref(), args.frame_period, !args.strict)
+        .context("--gain")?;
     let w = &setup.world;
     let rows =
         pvfc::vision::track_frames(&args.frames, &w.camera, &w.target, w.g_co_bar0, &settings)

@@ -35,6 +35,7 @@
 //! | §9 | [`scenario`] | TOML scenarios, validation, building the world and the settings |
 //! | §9–10 | [`study`] | the paper's reproductions, `pvfc solve`, figures of merit |
 //! | — | [`plot`], [`output`] | figures; CSV, the typed summary, the standard plots |
+//! | — | [`run`] | one run of a scenario as `pvfc simulate` makes it (command line and Python) |
 //!
 //! Dependencies point one way, in the order of that table (the error type and the scalar below
 //! everything); the solver crate `cgmres` knows nothing of robots.
@@ -51,6 +52,7 @@ pub mod ocp;
 pub mod output;
 pub mod plot;
 pub mod robot;
+pub mod run;
 pub mod scalar;
 pub mod scenario;
 pub mod sim;

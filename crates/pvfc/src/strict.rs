@@ -22,13 +22,25 @@ where
     Ok(a)
 }
 
-/// [`array`] for an optional field (use with `#[serde(default)]`).
+/// [`array`] for an optional field (use with `#[serde(default)]`); an explicit null (JSON, the
+/// Python bindings' scenario dicts) is `None` as an absent key is.
 pub(crate) fn option_array<'de, D, T, const N: usize>(d: D) -> Result<Option<[T; N]>, D::Error>
 where
     D: Deserializer<'de>,
     T: Deserialize<'de> + Copy + Default,
 {
-    array(d).map(Some)
+    match Option::<Vec<T>>::deserialize(d)? {
+        None => Ok(None),
+        Some(v) if v.len() == N => {
+            let mut a = [T::default(); N];
+            a.copy_from_slice(&v);
+            Ok(Some(a))
+        }
+        Some(v) => Err(D::Error::invalid_length(
+            v.len(),
+            &format!("exactly {N} elements").as_str(),
+        )),
+    }
 }
 
 #[cfg(test)]

@@ -39,6 +39,19 @@ impl ControllerKind {
             ControllerKind::Rhc => "rhc",
         }
     }
+
+    /// `rhc` or `passivity` (what `--controller` and the Python `controller=` take); errors
+    /// name `controller`.
+    pub fn parse(name: &str) -> Result<Self, Error> {
+        match name {
+            "rhc" => Ok(ControllerKind::Rhc),
+            "passivity" => Ok(ControllerKind::Passivity),
+            other => Err(Error::invalid(
+                "controller",
+                format!("must be \"rhc\" or \"passivity\", got \"{other}\""),
+            )),
+        }
+    }
 }
 
 /// What the visual loop hands a controller at an update (owned, so it can be kept).

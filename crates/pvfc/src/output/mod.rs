@@ -9,4 +9,7 @@ mod trajectory;
 pub use figures::plot_run;
 pub use files::{prepare_output_dir, AtomicFile, RUN_FILES};
 pub use summary::{write_summary, Summary};
-pub use trajectory::{trajectory_header, write_trajectory_csv, Decimated, TrajectoryWriter};
+pub use trajectory::{
+    trajectory_columns, trajectory_header, trajectory_values, write_trajectory_csv, Decimated,
+    TrajectoryWriter,
+};

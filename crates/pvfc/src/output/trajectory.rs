@@ -25,6 +25,41 @@ pub fn trajectory_header(n: usize) -> Vec<String> {
     h
 }
 
+/// The values of one row of `trajectory.csv`, in the order of [`trajectory_header`] (`out` is
+/// cleared first).
+pub fn trajectory_values(r: &Record, out: &mut Vec<f64>) {
+    out.clear();
+    out.push(r.t);
+    out.extend(r.q.iter().chain(r.dq.iter()).chain(r.tau.iter()));
+    out.extend(
+        r.e_r
+            .iter()
+            .chain(r.e_c.iter())
+            .chain(r.e_e.iter())
+            .chain(r.xi.iter()),
+    );
+    out.extend([r.state_norm, r.energy, r.stage_cost]);
+    out.extend(r.p_wh.iter().chain(r.p_wo.iter()));
+    out.extend([r.residual, r.update_us]);
+}
+
+/// The columns of `trajectory.csv` for these records, column-major: `columns × records` values,
+/// column `c` at `[c · records.len() ..]` (the layout the Python bindings hand to numpy).
+pub fn trajectory_columns(records: &[Record]) -> (Vec<String>, Vec<f64>) {
+    let n = records.first().map_or(0, |r| r.q.len());
+    let header = trajectory_header(n);
+    let rows = records.len();
+    let mut data = vec![0.0; header.len() * rows];
+    let mut row = Vec::with_capacity(header.len());
+    for (i, r) in records.iter().enumerate() {
+        trajectory_values(r, &mut row);
+        for (c, v) in row.iter().enumerate().take(header.len()) {
+            data[c * rows + i] = *v;
+        }
+    }
+    (header, data)
+}
+
 /// Writes `trajectory.csv` row by row under a temporary name; [`TrajectoryWriter::finish`]
 /// renames it into place (so an interrupted or killed run never leaves a partial file under the
 /// final name).
@@ -32,6 +67,7 @@ pub struct TrajectoryWriter {
     csv: csv::Writer<AtomicFile>,
     path: std::path::PathBuf,
     joints: usize,
+    values: Vec<f64>,
     row: Vec<String>,
 }
 
@@ -46,6 +82,7 @@ impl TrajectoryWriter {
             csv,
             path: path.to_path_buf(),
             joints,
+            values: Vec::new(),
             row: Vec::new(),
         })
     }
@@ -72,29 +109,10 @@ impl RecordSink for TrajectoryWriter {
                 ),
             ));
         }
+        trajectory_values(r, &mut self.values);
         let row = &mut self.row;
         row.clear();
-        row.push(format!("{:?}", r.t));
-        for v in r.q.iter().chain(r.dq.iter()).chain(r.tau.iter()) {
-            row.push(format!("{v:?}"));
-        }
-        for v in r
-            .e_r
-            .iter()
-            .chain(r.e_c.iter())
-            .chain(r.e_e.iter())
-            .chain(r.xi.iter())
-        {
-            row.push(format!("{v:?}"));
-        }
-        for v in [r.state_norm, r.energy, r.stage_cost] {
-            row.push(format!("{v:?}"));
-        }
-        for v in r.p_wh.iter().chain(r.p_wo.iter()) {
-            row.push(format!("{v:?}"));
-        }
-        row.push(format!("{:?}", r.residual));
-        row.push(format!("{:?}", r.update_us));
+        row.extend(self.values.iter().map(|v| format!("{v:?}")));
         self.csv
             .write_record(&*row)
             .map_err(|e| Error::output(&self.path, e))

@@ -309,3 +309,80 @@ impl Manipulator for Arm {
         dispatch!(self, a => a.forward_dynamics(q, dq, tau))
     }
 }
+
+/// A joint vector for an n-joint model from an optional list (zeros when absent): exactly `n`
+/// finite values, else [`Error::Invalid`] naming `field` (`q`, `dq`).
+pub fn joint_vector(
+    field: &str,
+    model: &str,
+    n: usize,
+    values: Option<&[f64]>,
+) -> Result<DVector<f64>, Error> {
+    let Some(v) = values else {
+        return Ok(DVector::zeros(n));
+    };
+    if v.len() != n {
+        return Err(Error::invalid(
+            field,
+            format!("needs {n} values for `{model}`, got {}", v.len()),
+        ));
+    }
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        return Err(Error::invalid(
+            format!("{field}[{i}]"),
+            "is not a finite number",
+        ));
+    }
+    Ok(DVector::from_column_slice(v))
+}
+
+/// What `pvfc robot show` prints: a model's dynamics and hand pose at one joint state (field
+/// names are the JSON keys; matrices are lists of rows).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct RobotQuantities {
+    /// The model as named.
+    pub model: String,
+    /// Joints n.
+    pub dof: usize,
+    /// Joint angles.
+    pub q: Vec<f64>,
+    /// Joint velocities.
+    pub dq: Vec<f64>,
+    /// `M(q)`, n × n.
+    pub mass_matrix: Vec<Vec<f64>>,
+    /// `g(q)`.
+    pub gravity: Vec<f64>,
+    /// `C(q, q̇) q̇`.
+    pub coriolis_times_dq: Vec<f64>,
+    /// `g_wh(q)` as a 4 × 4 homogeneous matrix.
+    pub hand_pose: Vec<Vec<f64>>,
+    /// The model's joint limits, base to tip.
+    pub joint_limits: Vec<JointLimits>,
+}
+
+impl RobotQuantities {
+    /// The quantities of `chain` (named `model`) at `(q, q̇)`.
+    pub fn at(chain: &SerialChain, model: &str, q: &DVector<f64>, dq: &DVector<f64>) -> Self {
+        let rows = |a: &DMatrix<f64>| -> Vec<Vec<f64>> {
+            a.row_iter().map(|r| r.iter().copied().collect()).collect()
+        };
+        let hand = chain.forward_kinematics(q).to_homogeneous();
+        Self {
+            model: model.to_string(),
+            dof: chain.dof(),
+            q: q.iter().copied().collect(),
+            dq: dq.iter().copied().collect(),
+            mass_matrix: rows(&chain.mass_matrix(q)),
+            gravity: chain.gravity_torque(q).iter().copied().collect(),
+            coriolis_times_dq: (chain.coriolis_matrix(q, dq) * dq)
+                .iter()
+                .copied()
+                .collect(),
+            hand_pose: hand
+                .row_iter()
+                .map(|r| r.iter().copied().collect())
+                .collect(),
+            joint_limits: chain.joint_limits(),
+        }
+    }
+}

@@ -13,6 +13,8 @@ use crate::lie::Pose;
 use crate::robot::{jacobian_pinv_apply, Arm, Manipulator, Planar2};
 use crate::sim::{simulate, validate_duration, RunResult, SimSettings, VisionMode, World};
 use crate::vision::render::MAX_TARGET_SIZE;
+use crate::vision::TrackSettings;
+use image::GrayImage;
 use nalgebra::{DVector, Vector3, Vector6};
 
 /// Largest camera image side (px).
@@ -83,6 +85,62 @@ impl Setup {
         let mut c = self.controller(kind)?;
         let run = simulate(&self.world, &self.sim, c.as_mut())?;
         Ok((run, c.report()))
+    }
+}
+
+impl Setup {
+    /// `g_co(0) = g_wc⁻¹ g_wo(0)`: the target in the camera frame at the start.
+    pub fn initial_g_co(&self) -> Pose<f64> {
+        self.world.g_wc.inverse() * self.world.g_wo0
+    }
+
+    /// The 8-bit frame this scenario's camera takes of its target at `g_co` (camera ← object)
+    /// with the `[pixels]` rendering settings, the sensor noise seeded by `seed ^`
+    /// [`RENDER_SEED`](crate::sim::RENDER_SEED) (with the scenario's `seed`: the first frame of
+    /// a pixels-mode run at that pose).
+    pub fn render_frame(&self, g_co: &Pose<f64>, seed: u64) -> Result<GrayImage, Error> {
+        use rand::SeedableRng;
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ crate::sim::RENDER_SEED);
+        crate::vision::render_frame(
+            &self.world.camera,
+            g_co,
+            &self.world.target,
+            &self.sim.pixels.render_settings(),
+            &mut rng,
+        )
+        .map_err(|e| Error::Vision {
+            context: format!("rendering a frame of `{}`", self.name),
+            source: Box::new(e),
+        })
+    }
+
+    /// The settings of tracking an image sequence (`pvfc track`) with this scenario's camera
+    /// and target: the observer gain `K_e` as one value for all six entries or six values
+    /// (default: the scenario's `passivity.k_e`) and the time between frames (default:
+    /// `timing.camera_period`). Errors name `gain`.
+    pub fn track_settings(
+        &self,
+        gain: Option<&[f64]>,
+        frame_period: Option<f64>,
+        skip_unreadable: bool,
+    ) -> Result<TrackSettings, Error> {
+        let gain = match gain {
+            None => self.passivity.k_e,
+            Some([k]) => [*k; 6],
+            Some(k) if k.len() == 6 => std::array::from_fn(|i| k[i]),
+            Some(k) => {
+                return Err(Error::invalid(
+                    "gain",
+                    format!("takes one value or six, got {}", k.len()),
+                ))
+            }
+        };
+        Ok(TrackSettings {
+            gain,
+            frame_period: frame_period.unwrap_or(self.sim.timing.camera_period),
+            skip_unreadable,
+            ..TrackSettings::default()
+        })
     }
 }
 

@@ -7,8 +7,10 @@
 //! settings ([`Setup`]) that the simulator and the controllers take.
 
 mod build;
+mod overrides;
 
 pub use build::Setup;
+pub use overrides::Overrides;
 
 use crate::control::{PassivityGains, RhcSettings};
 use crate::error::{check_finite as finite_all, Error};
@@ -134,6 +136,18 @@ pub struct ChainSpec {
 }
 
 impl ChainSpec {
+    /// The model `source` names (a shipped name, a DH `.toml` or a `.urdf` file) as it is, with
+    /// no tool, gravity or limits replaced: what `pvfc robot show` and the Python `Robot` load.
+    pub fn load_model(source: &str) -> Result<SerialChain, Error> {
+        ChainSpec {
+            source: source.to_string(),
+            tool: None,
+            gravity: None,
+            limits: None,
+        }
+        .build()
+    }
+
     /// Loads the model the spec names; errors name `arm.source`.
     pub fn build(&self) -> Result<SerialChain, Error> {
         let model = |e: crate::robot::chain::ChainError| Error::Model {

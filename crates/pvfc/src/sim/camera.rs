@@ -40,7 +40,8 @@ pub(crate) struct PixelCamera {
 /// Seed offset of the renderer's own noise stream: its W·H samples per frame do not shift the
 /// frame-drop draws of the main stream (with `noise.pixel_sigma = 0`, both vision modes drop the
 /// same frames).
-pub(crate) const RENDER_SEED: u64 = 0x5049_5845_4c53; // "PIXELS"
+/// What the scenario's `seed` is combined with (xor) to seed the pixels-mode renderer's noise.
+pub const RENDER_SEED: u64 = 0x5049_5845_4c53; // "PIXELS"
 
 /// The camera of a run: the vision mode's pipeline with its seeded noise streams.
 pub(crate) struct FrameSource<'a> {

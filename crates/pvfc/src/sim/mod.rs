@@ -73,6 +73,7 @@ use crate::error_system::{energy, stage_cost, ErrorInput, ErrorState};
 use crate::lie::{error_vector, Pose};
 use crate::observer::{control_error, EstimationUpdate, VisualMotionObserver};
 use crate::robot::{saturate_torque, Manipulator};
+pub use camera::RENDER_SEED;
 use camera::{FrameOutcome, FrameSource};
 use nalgebra::{DVector, Vector6};
 use plant::rk4_step_with;

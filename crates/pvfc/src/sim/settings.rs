@@ -63,6 +63,19 @@ impl VisionMode {
             VisionMode::Pixels => "pixels",
         }
     }
+
+    /// `points` or `pixels` (what `--vision` and the Python `vision=` take); errors name
+    /// `vision`.
+    pub fn parse(name: &str) -> Result<Self, Error> {
+        match name {
+            "points" => Ok(VisionMode::Points),
+            "pixels" => Ok(VisionMode::Pixels),
+            other => Err(Error::invalid(
+                "vision",
+                format!("must be \"points\" or \"pixels\", got \"{other}\""),
+            )),
+        }
+    }
 }
 
 /// How frames are drawn, detected and matched when `vision = "pixels"` (the `[pixels]` table).

@@ -26,8 +26,8 @@ pub use correspond::{
 pub use detect::{detect_blobs, Blob, DetectSettings, Detection, Threshold};
 pub use render::{project_dots, render_frame, ProjectedDot, RenderSettings};
 pub use track::{
-    features_to_pixels, save_frame_with_detections, track_frames, track_summary, write_track_csv,
-    SkipReason, TrackRow, TrackSettings, TrackStatus, TrackSummary,
+    features_to_pixels, save_frame_with_detections, track_frames, track_images, track_summary,
+    write_track_csv, SkipReason, TrackRow, TrackSettings, TrackStatus, TrackSummary,
 };
 
 use thiserror::Error;

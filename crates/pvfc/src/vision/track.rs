@@ -146,28 +146,36 @@ pub fn track_frames(
     g_co_bar0: Pose<f64>,
     settings: &TrackSettings,
 ) -> Result<Vec<TrackRow>, VisionError> {
-    if !(settings.frame_period.is_finite() && settings.frame_period > 0.0) {
-        return Err(VisionError::invalid(
-            "frame_period",
-            format!("must be positive, got {}", settings.frame_period),
-        ));
-    }
-    if let Some(k) = settings.gain.iter().find(|k| !(k.is_finite() && **k > 0.0)) {
-        return Err(VisionError::invalid(
-            "gain",
-            format!("must be positive, got {k}"),
-        ));
-    }
-    let (k_e, dt) = (settings.gain, settings.frame_period);
-    let mut observer = VisualMotionObserver::new(g_co_bar0);
-    let mut tracker = FeatureTracker::new(settings.correspond.clone());
-    let mut rows = Vec::new();
-    for path in png_frames(dir)? {
+    check_track_settings(settings)?;
+    let frames = png_frames(dir)?.into_iter().map(|path| {
         let frame = path
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
         let image = read_frame(&path, camera);
+        (frame, image)
+    });
+    track_images(frames, camera, target, g_co_bar0, settings)
+}
+
+/// [`track_frames`] over frames already in memory, in the given order: `(name, image)` pairs,
+/// an image being `Err` when it could not be read (a row with [`SkipReason::Unreadable`], or
+/// the error with `skip_unreadable = false`). An image of another size than the camera's is
+/// unreadable too.
+pub fn track_images(
+    frames: impl IntoIterator<Item = (String, Result<GrayImage, VisionError>)>,
+    camera: &Camera,
+    target: &Target,
+    g_co_bar0: Pose<f64>,
+    settings: &TrackSettings,
+) -> Result<Vec<TrackRow>, VisionError> {
+    check_track_settings(settings)?;
+    let (k_e, dt) = (settings.gain, settings.frame_period);
+    let mut observer = VisualMotionObserver::new(g_co_bar0);
+    let mut tracker = FeatureTracker::new(settings.correspond.clone());
+    let mut rows = Vec::new();
+    for (frame, image) in frames {
+        let image = image.and_then(|image| check_size(image, camera, &frame));
         let image = match image {
             Ok(image) => image,
             Err(e) if settings.skip_unreadable => {
@@ -211,11 +219,34 @@ pub fn track_frames(
     Ok(rows)
 }
 
+/// The gain and the frame period of [`TrackSettings`] must be positive.
+fn check_track_settings(settings: &TrackSettings) -> Result<(), VisionError> {
+    if !(settings.frame_period.is_finite() && settings.frame_period > 0.0) {
+        return Err(VisionError::invalid(
+            "frame_period",
+            format!("must be positive, got {}", settings.frame_period),
+        ));
+    }
+    if let Some(k) = settings.gain.iter().find(|k| !(k.is_finite() && **k > 0.0)) {
+        return Err(VisionError::invalid(
+            "gain",
+            format!("must be positive, got {k}"),
+        ));
+    }
+    Ok(())
+}
+
 /// A frame as an 8-bit grey image of the camera's size.
 fn read_frame(path: &Path, camera: &Camera) -> Result<GrayImage, VisionError> {
     let image = image::open(path)
         .map_err(|e| VisionError::image(path, e))?
         .to_luma8();
+    check_size(image, camera, &path.display().to_string())
+}
+
+/// `image` if it has the camera's size, else an error naming the frame.
+fn check_size(image: GrayImage, camera: &Camera, name: &str) -> Result<GrayImage, VisionError> {
+    let path = Path::new(name);
     if image.dimensions() != (camera.image_size[0], camera.image_size[1]) {
         return Err(VisionError::image(
             path,
