@@ -18,6 +18,9 @@ def test_load_round_trip_and_attributes(tmp_path):
     path = s.save(tmp_path / "s.toml")
     assert pvfc.Scenario.load(path) == s
     assert "rhc" in dir(s) and "horizon" in dir(s.rhc)
+    import pickle
+
+    assert pickle.loads(pickle.dumps(s.replace(**{"rhc.horizon": 0.25}))).rhc.horizon == 0.25
 
 
 def test_assignment_and_replace_are_validated():

@@ -24,8 +24,8 @@ def _run(s):
     return run.summary["integral_cost"], columns
 
 
-def _run_toml(text):
-    return _run(pvfc.Scenario.from_toml(text))[0]
+def _cost(s):
+    return _run(s)[0]
 
 
 def test_python_runs_while_a_simulation_does():
@@ -68,12 +68,10 @@ def test_four_threads_beat_one_and_agree():
     print(f"8 runs: sequential {t_sequential:.2f} s, 4 threads {t_parallel:.2f} s, speed-up {speedup:.2f}")
     if speedup <= 1.3:
         # Is it the GIL, or a machine whose other core is taken? Processes share no GIL.
-        texts = [s.to_toml() for s in scenarios]
-        started = time.perf_counter()
         with ProcessPoolExecutor(max_workers=2) as pool:
-            list(pool.map(_run_toml, texts[:1] * 2))  # start the workers
+            list(pool.map(_cost, scenarios[:2]))  # start the workers
             started = time.perf_counter()
-            list(pool.map(_run_toml, texts))
+            list(pool.map(_cost, scenarios))
         t_processes = time.perf_counter() - started
         capacity = t_sequential / t_processes
         if capacity <= 1.5:

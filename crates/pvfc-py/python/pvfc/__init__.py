@@ -186,6 +186,10 @@ class Scenario:
     def __eq__(self, other: object) -> bool:
         return isinstance(other, Scenario) and self._inner == other._inner
 
+    def __reduce__(self) -> Any:
+        # Pickled as its TOML text (for multiprocessing): the round trip is exact.
+        return (Scenario.from_toml, (self.to_toml(), self.name))
+
     __hash__ = None  # type: ignore[assignment]
 
     def __repr__(self) -> str:
