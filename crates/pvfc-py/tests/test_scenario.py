@@ -23,6 +23,14 @@ def test_load_round_trip_and_attributes(tmp_path):
     assert pickle.loads(pickle.dumps(s.replace(**{"rhc.horizon": 0.25}))).rhc.horizon == 0.25
 
 
+@pytest.mark.parametrize("name", pvfc.scenarios())
+def test_every_embedded_scenario_round_trips(name):
+    s = pvfc.Scenario.load(name)
+    assert pvfc.Scenario.from_dict(s.to_dict()) == s
+    assert pvfc.Scenario.from_toml(s.to_toml()) == s
+    assert s.replace() == s
+
+
 def test_assignment_and_replace_are_validated():
     s = pvfc.Scenario.load("paper-sim")
     s.rhc.horizon = 0.5
@@ -93,6 +101,9 @@ def test_bad_arguments_and_files_raise_scenario_error(tmp_path):
     assert e.value.field == "duration"
     with pytest.raises(AttributeError):
         pvfc.Scenario.load("paper-sim").rhc.no_such_field
+    with pytest.raises(pvfc.ScenarioError) as e:
+        pvfc.Scenario.load("paper-sim").replace(**{"duration.x": 1.0})
+    assert e.value.field == "duration.x" and "not a table" in str(e.value)
     with pytest.raises(TypeError):
         pvfc.simulate(42)
 
