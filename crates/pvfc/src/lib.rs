@@ -36,6 +36,7 @@
 //! | §9–10 | [`study`] | the paper's reproductions, `pvfc solve`, figures of merit |
 //! | — | [`plot`], [`output`] | figures; CSV, the typed summary, the standard plots |
 //! | — | [`report`] | a finished run read back: the HTML report (plots, image plane, animated scene), the GIF |
+//! | — | [`run`] | one run of a scenario as `pvfc simulate` makes it (command line and Python) |
 //!
 //! Dependencies point one way, in the order of that table (the error type and the scalar below
 //! everything); the solver crate `cgmres` knows nothing of robots.
@@ -54,6 +55,7 @@ pub mod output;
 pub mod plot;
 pub mod report;
 pub mod robot;
+pub mod run;
 pub mod scalar;
 pub mod scenario;
 pub mod sim;
