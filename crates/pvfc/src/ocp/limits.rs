@@ -73,8 +73,9 @@ fn default_activation() -> f64 {
     // [measured, examples/limits_check.rs on paper-sim-limits] a = 1 is the slack of a torque
     // or speed constraint at rest (torque g(q), speed 0), so the barrier vanishes with zero
     // curvature there. Against the classical barrier (a = ∞) it took T = 0.02 s, ρ = 1 from
-    // ‖e_r(5 s)‖ = 7.3e-2 to 2.6e-3; a = 0.8 and below let T = 0.02 s, ρ = 5 fall back to the
-    // CLF law on ≈ 400 of 5000 updates (a = 0.3, 0.5: the re-initialisation failed at t = 17 ms).
+    // ‖e_r(5 s)‖ = 7.3e-2 to 2.6e-3; a = 0.9 brought it within 7.6e-3 rad of q* but made
+    // T = 0.02 s, ρ = 5 fall back on 776 of 5000 updates and leave the joint ranges, a = 0.8 on
+    // ≈ 400 (a = 0.3, 0.5: the re-initialisation failed at t = 17 ms).
     1.0
 }
 
