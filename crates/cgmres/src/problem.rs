@@ -299,18 +299,27 @@ mod tests {
         assert!((b.second_derivative(lo) - b.second_derivative(hi)).abs() < 1e-6);
         assert!((b.value(-0.5) + 0.3 * 0.5f64.ln()).abs() < 1e-15);
         for &c in &[-2.0, -0.5, -0.1000001, -0.05, 0.0, 0.3, 4.0] {
-            let d = b.generic(Dual64::from(c).derivative());
-            assert!((d.re - b.value(c)).abs() < 1e-14, "value at {c}");
-            assert!((d.eps - b.derivative(c)).abs() < 1e-12, "derivative at {c}");
             assert!(b.derivative(c) > 0.0 && b.value(c).is_finite());
-            let h = 1e-6;
-            let fd = (b.derivative(c + h) - b.derivative(c - h)) / (2.0 * h);
-            let s = b.second_derivative(c);
-            assert!(
-                (fd - s).abs() < 1e-5 * s.max(1.0),
-                "second derivative at {c}: {fd} {s}"
-            );
+            assert_derivatives_match(&b, c, 1e-12);
         }
+    }
+
+    /// `value` and `derivative` against forward-mode AD of `generic`, `second_derivative`
+    /// against central differences of `derivative`.
+    fn assert_derivatives_match(b: &Barrier, c: f64, slope_tol: f64) {
+        let d = b.generic(Dual64::from(c).derivative());
+        assert!((d.re - b.value(c)).abs() < 1e-14, "value at {c}");
+        assert!(
+            (d.eps - b.derivative(c)).abs() < slope_tol,
+            "derivative at {c}"
+        );
+        let h = 1e-6;
+        let fd = (b.derivative(c + h) - b.derivative(c - h)) / (2.0 * h);
+        let s = b.second_derivative(c);
+        assert!(
+            (fd - s).abs() < 1e-5 * s.max(1.0),
+            "second derivative at {c}: {fd} {s}"
+        );
     }
 
     #[test]
@@ -352,16 +361,7 @@ mod tests {
                 b.derivative(c) > 0.0 && b.second_derivative(c) > 0.0,
                 "at {c}"
             );
-            let d = b.generic(Dual64::from(c).derivative());
-            assert!((d.re - b.value(c)).abs() < 1e-14, "value at {c}");
-            assert!((d.eps - b.derivative(c)).abs() < 1e-11, "derivative at {c}");
-            let h = 1e-6;
-            let fd = (b.derivative(c + h) - b.derivative(c - h)) / (2.0 * h);
-            let s = b.second_derivative(c);
-            assert!(
-                (fd - s).abs() < 1e-5 * s.max(1.0),
-                "second derivative at {c}: {fd} {s}"
-            );
+            assert_derivatives_match(&b, c, 1e-11);
         }
     }
 
