@@ -41,6 +41,9 @@ enum Command {
     /// horizon continuation, trust region to ‖F‖ < 1e−10, smallest Hessian eigenvalue) and
     /// print the solution as JSON.
     Solve(SolveArgs),
+    /// Run a study (a parameter sweep and/or Monte Carlo study over one scenario, comparing
+    /// controllers): results.csv, summary.md and figures. `pvfc sweep merge` joins shards.
+    Sweep(SweepArgs),
     /// Reproduce the paper's results.
     Reproduce {
         #[command(subcommand)]
@@ -146,6 +149,42 @@ enum ScenarioCommand {
     },
 }
 
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
+struct SweepArgs {
+    #[command(subcommand)]
+    command: Option<SweepCommand>,
+    /// Study file (`.toml`) or embedded study name (`robustness`).
+    study: Option<String>,
+    /// Output directory (default: out/<study name>, or out/<study name>-shard-i-of-n).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Run only shard i of n (0 ≤ i < n): the runs i, i + n, i + 2n, …; join the shard folders
+    /// with `pvfc sweep merge`.
+    #[arg(long)]
+    shard: Option<String>,
+    /// Worker threads (default: one per core).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Replace the study's Monte Carlo samples per grid point and level.
+    #[arg(long)]
+    samples: Option<usize>,
+}
+
+#[derive(Subcommand)]
+enum SweepCommand {
+    /// Join the shard folders of one study into the results of the unsharded run (byte for
+    /// byte), with its summary and figures.
+    Merge {
+        /// The shard folders (every shard 0 … n − 1 once).
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
 #[derive(Subcommand)]
 enum ReproduceTarget {
     /// §4.1's simulation: fig6 (‖x‖), fig7 (e_r, receding horizon vs passivity law) and
@@ -168,6 +207,20 @@ enum ReproduceTarget {
         /// Smoke test: 0.5 s runs instead of 5 s (no Fig. 10).
         #[arg(long)]
         quick: bool,
+    },
+    /// Robustness of paper-experiment to camera-calibration and arm-mass errors (the embedded
+    /// study `robustness`, 600 runs per controller): success rate and J_I against the error
+    /// level, receding horizon vs passivity law.
+    Robustness {
+        /// Output directory.
+        #[arg(long, default_value = "out/robustness")]
+        out: PathBuf,
+        /// Replace the study's 120 samples per level (a smoke test: 2).
+        #[arg(long)]
+        samples: Option<usize>,
+        /// Worker threads (default: one per core).
+        #[arg(long)]
+        threads: Option<usize>,
     },
 }
 
@@ -325,6 +378,34 @@ fn run() -> Result<i32> {
         Command::Reproduce {
             target: ReproduceTarget::PaperExperiment { out, quick },
         } => reproduce_paper_experiment(&out, quick).map(|()| 0),
+        Command::Reproduce {
+            target:
+                ReproduceTarget::Robustness {
+                    out,
+                    samples,
+                    threads,
+                },
+        } => sweep_study("robustness", Some(out), None, threads, samples),
+        Command::Sweep(args) => match args.command {
+            Some(SweepCommand::Merge { dirs, out: dir }) => {
+                let outcome =
+                    pvfc::study::sweep::merge_shards(&dirs, &dir).context("merging the shards")?;
+                report_sweep(&outcome)?;
+                Ok(0)
+            }
+            None => {
+                let Some(study) = args.study else {
+                    bail!("give a study file (or `pvfc sweep merge DIR… --out DIR`); see `pvfc sweep --help`");
+                };
+                sweep_study(
+                    &study,
+                    args.out,
+                    args.shard.as_deref(),
+                    args.threads,
+                    args.samples,
+                )
+            }
+        },
         Command::Robot {
             command: RobotCommand::Show { model, q, dq },
         } => robot_show(&model, q, dq).map(|()| 0),
@@ -778,6 +859,72 @@ fn reproduce_paper_sim(dir: &Path, quick: bool) -> Result<()> {
         out(&format!("{}: {verdict}. {}\n", t.claim, t.detail))?;
     }
     for f in &report.files {
+        out(&format!("wrote {}\n", f.display()))?;
+    }
+    Ok(())
+}
+
+fn sweep_study(
+    name: &str,
+    out_dir: Option<PathBuf>,
+    shard: Option<&str>,
+    threads: Option<usize>,
+    samples: Option<usize>,
+) -> Result<i32> {
+    use pvfc::study::sweep::{run_sweep, Shard, Study, SweepOptions};
+    let mut study = Study::load(name).with_context(|| format!("loading study `{name}`"))?;
+    if let Some(k) = samples {
+        let mut spec = study.spec().clone();
+        spec.samples = k;
+        study = Study::new(spec, None).context("--samples")?;
+    }
+    let shard = shard.map(Shard::parse).transpose()?;
+    if threads == Some(0) {
+        bail!("--threads must be at least 1");
+    }
+    let dir = out_dir.unwrap_or_else(|| {
+        let base = PathBuf::from("out").join(&study.spec().name);
+        match shard {
+            Some(s) => PathBuf::from(format!(
+                "{}-shard-{}-of-{}",
+                base.display(),
+                s.index,
+                s.count
+            )),
+            None => base,
+        }
+    });
+    let runs = shard.map_or(study.runs(), |s| s.indices(study.runs()).count());
+    let pb = ProgressBar::new(runs as u64);
+    pb.set_style(
+        ProgressStyle::with_template(
+            "sweep [{bar:40}] {pos}/{len} runs {elapsed_precise} (eta {eta})",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    let options = SweepOptions {
+        threads,
+        shard,
+        stop: Some(stop_flag()),
+    };
+    let outcome = run_sweep(&study, &dir, &options, &|done, _| {
+        pb.set_position(done as u64)
+    });
+    pb.finish_and_clear();
+    let outcome = outcome.with_context(|| format!("running study `{}`", study.spec().name))?;
+    report_sweep(&outcome)?;
+    Ok(0)
+}
+
+fn report_sweep(outcome: &pvfc::study::sweep::SweepOutcome) -> Result<()> {
+    if let Some(summary) = &outcome.summary {
+        for f in &summary.findings {
+            out(&format!("{f}\n"))?;
+        }
+    }
+    out(&format!("{} runs\n", outcome.runs))?;
+    for f in &outcome.files {
         out(&format!("wrote {}\n", f.display()))?;
     }
     Ok(())

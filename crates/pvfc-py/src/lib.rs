@@ -20,6 +20,7 @@ use pvfc::robot::{joint_vector, Manipulator, RobotQuantities};
 use pvfc::run::{run_setup, save_run, ScenarioRun};
 use pvfc::scenario::{ChainSpec, Overrides, Scenario, Setup, EMBEDDED};
 use pvfc::sim::{SimOptions, VisionMode};
+use pvfc::study::sweep::Study;
 use pvfc::vision::{detect_blobs, track_frames, track_images, DetectSettings, TrackRow};
 use pvfc::Error;
 use pyo3::create_exception;
@@ -658,6 +659,105 @@ fn track(
     track_json(&rows)
 }
 
+/// Loads a study (an embedded name, a `.toml` path, or TOML text when `text` is given) and
+/// resolves it: `(resolved TOML, runs, name)`. The resolved TOML is self-contained (the base
+/// scenario inside), so workers on other processes or machines need no file.
+#[pyfunction]
+#[pyo3(signature = (name_or_path, text=None, samples=None))]
+fn study_resolve(
+    py: Python<'_>,
+    name_or_path: &str,
+    text: Option<&str>,
+    samples: Option<usize>,
+) -> PyResult<(String, usize, String)> {
+    detached(py, || {
+        let mut study = match text {
+            Some(t) => Study::from_toml(t, name_or_path, None)?,
+            None => Study::load(name_or_path)?,
+        };
+        if let Some(k) = samples {
+            let mut spec = study.spec().clone();
+            spec.samples = k;
+            study = Study::new(spec, None)?;
+        }
+        Ok((
+            study.to_toml().to_string(),
+            study.runs(),
+            study.spec().name.clone(),
+        ))
+    })
+}
+
+/// Runs these runs of a resolved study one after the other on this thread (GIL released) and
+/// returns their `results.csv` lines, in the order given.
+#[pyfunction]
+fn study_run(py: Python<'_>, resolved: &str, indices: Vec<usize>) -> PyResult<Vec<String>> {
+    detached(py, || {
+        let study = Study::from_toml(resolved, "<resolved study>", None)?;
+        if let Some(i) = indices.iter().find(|&&i| i >= study.runs()) {
+            return Err(Error::invalid(
+                "indices",
+                format!("run {i} is not a run of this study ({} runs)", study.runs()),
+            ));
+        }
+        indices
+            .iter()
+            .map(|&i| {
+                study
+                    .run(i, None)
+                    .map(|row| pvfc::study::sweep::row_line(&row))
+                    .ok_or_else(|| Error::invalid("run", "interrupted"))
+            })
+            .collect()
+    })
+}
+
+fn outcome_json(outcome: &pvfc::study::sweep::SweepOutcome) -> PyResult<String> {
+    json_text(&serde_json::json!({
+        "runs": outcome.runs,
+        "files": outcome.files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>(),
+        "findings": outcome.summary.as_ref().map(|s| s.findings.clone()).unwrap_or_default(),
+    }))
+}
+
+/// Writes a whole study's results from its rows' lines in run order (`results.csv`,
+/// `study.toml`, `summary.md`, figures) into `out`; returns JSON (`runs`, `files`, `findings`).
+#[pyfunction]
+fn study_write(py: Python<'_>, resolved: &str, lines: Vec<String>, out: &str) -> PyResult<String> {
+    let outcome = detached(py, || {
+        let study = Study::from_toml(resolved, "<resolved study>", None)?;
+        pvfc::study::sweep::write_results(&study, &lines, std::path::Path::new(out))
+    })?;
+    outcome_json(&outcome)
+}
+
+/// Runs a resolved study in this process on a rayon pool (`threads`, default one per core),
+/// as `pvfc sweep` does; returns JSON (`runs`, `files`, `findings`).
+#[pyfunction]
+#[pyo3(signature = (resolved, out, threads=None))]
+fn study_sweep_local(
+    py: Python<'_>,
+    resolved: &str,
+    out: &str,
+    threads: Option<usize>,
+) -> PyResult<String> {
+    if threads == Some(0) {
+        return Err(to_py_err(
+            py,
+            &Error::invalid("threads", "must be at least 1"),
+        ));
+    }
+    let outcome = detached(py, || {
+        let study = Study::from_toml(resolved, "<resolved study>", None)?;
+        let options = pvfc::study::sweep::SweepOptions {
+            threads,
+            ..Default::default()
+        };
+        pvfc::study::sweep::run_sweep(&study, std::path::Path::new(out), &options, &|_, _| {})
+    })?;
+    outcome_json(&outcome)
+}
+
 /// Panics inside the library's error guard: the test that a Rust panic reaches Python as a
 /// RuntimeError and leaves the interpreter running. Not part of the API.
 #[pyfunction]
@@ -680,6 +780,10 @@ fn _pvfc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(render, m)?)?;
     m.add_function(wrap_pyfunction!(detect, m)?)?;
     m.add_function(wrap_pyfunction!(track, m)?)?;
+    m.add_function(wrap_pyfunction!(study_resolve, m)?)?;
+    m.add_function(wrap_pyfunction!(study_run, m)?)?;
+    m.add_function(wrap_pyfunction!(study_write, m)?)?;
+    m.add_function(wrap_pyfunction!(study_sweep_local, m)?)?;
     m.add_function(wrap_pyfunction!(_panic_for_test, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

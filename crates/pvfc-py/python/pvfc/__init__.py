@@ -43,12 +43,14 @@ __all__ = [
     "Scenario",
     "ScenarioError",
     "Solution",
+    "Sweep",
     "__version__",
     "detect",
     "render",
     "scenarios",
     "simulate",
     "solve",
+    "sweep",
     "track",
 ]
 
@@ -569,3 +571,104 @@ def track(
             [r["estimation_error"] or nan6 for r in rows], dtype=float
         ).reshape(-1, 6),
     }
+
+
+# --- Studies: parameter sweeps and Monte Carlo runs (``pvfc sweep``) --------------------------
+
+
+def _run_batch(resolved_study: str, indices: List[int]) -> List[str]:
+    """Runs these runs of a resolved study in this process and returns their ``results.csv``
+    lines. What :func:`sweep` submits to an executor: a module-level function, so that process
+    pools and Dask pickle it by reference."""
+    return list(_pvfc.study_run(resolved_study, [int(i) for i in indices]))
+
+
+class Sweep:
+    """The results of a study run by :func:`sweep`: the folder it wrote (``results.csv``,
+    ``study.toml``, ``summary.md`` and the figures), the number of runs and the findings."""
+
+    def __init__(self, out: Path, info: Mapping[str, Any]) -> None:
+        self.out = out
+        self.runs: int = int(info["runs"])
+        self.files: List[Path] = [Path(f) for f in info["files"]]
+        self.findings: List[str] = list(info["findings"])
+
+    @property
+    def results_csv(self) -> Path:
+        """Path of ``results.csv`` (one row per run, in run order)."""
+        return self.out / "results.csv"
+
+    @property
+    def summary(self) -> str:
+        """The text of ``summary.md``."""
+        return (self.out / "summary.md").read_text(encoding="utf-8")
+
+    def rows(self) -> List[Dict[str, str]]:
+        """``results.csv`` as a list of dicts (column → text; empty text for a figure the run
+        did not reach)."""
+        import csv
+
+        with open(self.results_csv, newline="", encoding="utf-8") as f:
+            return list(csv.DictReader(f))
+
+    def to_pandas(self) -> Any:
+        """``results.csv`` as a pandas DataFrame (pandas must be installed)."""
+        import pandas as pd
+
+        return pd.read_csv(self.results_csv)
+
+    def __repr__(self) -> str:
+        return f"Sweep({self.runs} runs in {str(self.out)!r})"
+
+
+def _resolve_study(study: Union[str, "os.PathLike[str]"], samples: Optional[int]) -> "tuple[str, int, str]":
+    if isinstance(study, str) and "\n" in study:
+        return _pvfc.study_resolve("<study text>", study, samples)
+    return _pvfc.study_resolve(os.fspath(study), None, samples)
+
+
+def sweep(
+    study: Union[str, "os.PathLike[str]"],
+    executor: Optional[Any] = None,
+    out: Union[None, str, "os.PathLike[str]"] = None,
+    samples: Optional[int] = None,
+    batch_size: Optional[int] = None,
+    threads: Optional[int] = None,
+    progress: bool = False,
+) -> Sweep:
+    """Runs a study, as ``pvfc sweep`` does, and writes its folder ``out`` (default
+    ``out/<study name>``).
+
+    ``study`` is a study file, an embedded study name (``"robustness"``) or the TOML text of
+    one. Without ``executor`` the runs go to the library's own thread pool in this process
+    (``threads``, default one per core). With any :class:`concurrent.futures.Executor` — a
+    ``ProcessPoolExecutor``, or a Dask ``distributed.Client``'s ``client.get_executor()`` — the
+    runs are submitted in batches of ``batch_size`` (default: about 64 batches in all), each
+    batch a call of a module-level function with the self-contained resolved study, so a
+    worker needs only ``pvfc`` installed. The rows come back in run order, and ``results.csv``
+    is identical, byte for byte, to the one ``pvfc sweep`` writes. ``samples`` replaces the
+    study's Monte Carlo samples. With ``progress`` a line per finished batch goes to stderr.
+    """
+    resolved, runs, name = _resolve_study(study, samples)
+    folder = Path(out) if out is not None else Path("out") / name
+    if executor is None:
+        info = _pvfc.study_sweep_local(resolved, os.fspath(folder), threads)
+        return Sweep(folder, json.loads(info))
+    if batch_size is None:
+        batch_size = max(1, math.ceil(runs / 64))
+    if batch_size < 1:
+        raise _scenario_error("batch_size", f"batch_size must be at least 1, got {batch_size}")
+    batches = [list(range(i, min(i + batch_size, runs))) for i in range(0, runs, batch_size)]
+    futures = [executor.submit(_run_batch, resolved, b) for b in batches]
+    lines: List[str] = []
+    try:
+        for k, fut in enumerate(futures):
+            lines.extend(fut.result())
+            if progress:
+                print(f"sweep {name}: {len(lines)}/{runs} runs", file=sys.stderr)
+    except BaseException:
+        for fut in futures:
+            fut.cancel()
+        raise
+    info = _pvfc.study_write(resolved, lines, os.fspath(folder))
+    return Sweep(folder, json.loads(info))

@@ -162,3 +162,25 @@ def track(
     strict: bool = ...,
 ) -> Dict[str, Any]:
     """Detection, correspondence and the observer over a sequence of frames."""
+
+class Sweep:
+    out: Path
+    runs: int
+    files: List[Path]
+    findings: List[str]
+    @property
+    def results_csv(self) -> Path: ...
+    @property
+    def summary(self) -> str: ...
+    def rows(self) -> List[Dict[str, str]]: ...
+    def to_pandas(self) -> Any: ...
+
+def sweep(
+    study: Union[str, "os.PathLike[str]"],
+    executor: Optional[Any] = ...,
+    out: Union[None, str, "os.PathLike[str]"] = ...,
+    samples: Optional[int] = ...,
+    batch_size: Optional[int] = ...,
+    threads: Optional[int] = ...,
+    progress: bool = ...,
+) -> Sweep: ...

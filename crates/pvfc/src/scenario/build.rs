@@ -1,7 +1,7 @@
 //! Building a scenario: every value checked (errors name the field as written in the file), then
 //! the [`World`] the simulator runs and the settings of the run and of the controllers.
 
-use super::{ArmSpec, Scenario, ViewAxis};
+use super::{ArmSpec, PlantSpec, Scenario, ViewAxis};
 use crate::camera::{Camera, Target};
 use crate::control::{
     Controller, ControllerKind, ControllerReport, PassivityController, PassivityGains,
@@ -10,8 +10,9 @@ use crate::control::{
 use crate::error::{check_finite as finite_all, check_positive as positive, Error};
 use crate::error_system::{clf_violations, ClfViolation, CostWeights};
 use crate::lie::Pose;
+use crate::robot::chain::SerialChain;
 use crate::robot::{jacobian_pinv_apply, Arm, Manipulator, Planar2};
-use crate::sim::{simulate, validate_duration, RunResult, SimSettings, VisionMode, World};
+use crate::sim::{simulate, validate_duration, Plant, RunResult, SimSettings, VisionMode, World};
 use crate::vision::render::MAX_TARGET_SIZE;
 use crate::vision::TrackSettings;
 use image::GrayImage;
@@ -28,6 +29,8 @@ pub const MAX_FOCAL_LENGTH_PX: f64 = 1e6;
 pub const MAX_DISTANCE: f64 = 1e3;
 /// Largest friction coefficient (N·m·s or N·m).
 pub const MAX_FRICTION: f64 = 1e6;
+/// Largest `plant.focal_length_scale` and `plant.mass_scale` entry (and smallest: its inverse).
+pub const MAX_PLANT_SCALE: f64 = 100.0;
 
 /// A scenario built: the world, the run's settings and the controllers' settings.
 #[derive(Clone, Debug)]
@@ -381,11 +384,13 @@ impl Scenario {
                 format!("the arm starts at a kinematic singularity: J_b(q) (6 × {n}) has no full {rank} rank"),
             ));
         }
+        let plant = self.build_plant(&arm, &camera, &g_wc)?;
         let world = World {
             arm,
             camera,
             target,
             g_wc,
+            plant,
             g_wo0,
             motion: self.target.motion.clone(),
             friction: self.friction.clone(),
@@ -415,6 +420,118 @@ impl Scenario {
             weights: self.weights.clone(),
             rhc: self.rhc.clone(),
             clf_violations: clf_violations(&self.weights, n),
+        })
+    }
+}
+
+impl Scenario {
+    /// The true arm and camera: the model's with the `[plant]` errors applied (model §13).
+    fn build_plant(&self, arm: &Arm, camera: &Camera, g_wc: &Pose<f64>) -> Result<Plant, Error> {
+        let default = PlantSpec::default();
+        let p = self.plant.as_ref().unwrap_or(&default);
+        for (field, v) in [
+            ("plant.camera_position_error", &p.camera_position_error),
+            ("plant.camera_rotation_error", &p.camera_rotation_error),
+        ] {
+            finite_all(field, v)?;
+            if let Some(x) = v.iter().find(|x| x.abs() > MAX_DISTANCE) {
+                return Err(Error::invalid(
+                    field,
+                    format!("entries must be at most {MAX_DISTANCE} in magnitude, got {x}"),
+                ));
+            }
+        }
+        if Vector3::from(p.camera_rotation_error).norm() >= std::f64::consts::PI {
+            return Err(Error::invalid(
+                "plant.camera_rotation_error",
+                "must be below π rad in magnitude",
+            ));
+        }
+        let scale_ok =
+            |v: f64| v.is_finite() && (1.0 / MAX_PLANT_SCALE..=MAX_PLANT_SCALE).contains(&v);
+        if !scale_ok(p.focal_length_scale) {
+            return Err(Error::invalid(
+                "plant.focal_length_scale",
+                format!(
+                    "must be in {}–{MAX_PLANT_SCALE}, got {}",
+                    1.0 / MAX_PLANT_SCALE,
+                    p.focal_length_scale
+                ),
+            ));
+        }
+        let n = arm.dof();
+        if !p.mass_scale.is_empty() && p.mass_scale.len() != n {
+            return Err(Error::invalid(
+                "plant.mass_scale",
+                format!(
+                    "needs {n} entries (one per link), got {}",
+                    p.mass_scale.len()
+                ),
+            ));
+        }
+        if let Some(i) = p.mass_scale.iter().position(|&v| !scale_ok(v)) {
+            return Err(Error::invalid(
+                format!("plant.mass_scale[{i}]"),
+                format!(
+                    "must be in {}–{MAX_PLANT_SCALE}, got {}",
+                    1.0 / MAX_PLANT_SCALE,
+                    p.mass_scale[i]
+                ),
+            ));
+        }
+        let plant_arm = if p.mass_scale.iter().all(|&s| s == 1.0) {
+            arm.clone()
+        } else {
+            match (&self.arm, arm) {
+                (ArmSpec::Planar2(params), _) => {
+                    let mut scaled = params.clone();
+                    let s = [p.mass_scale[0], p.mass_scale[1]];
+                    let [l1, l2] = params.link_lengths;
+                    let [m1, m2] = params.masses;
+                    let inertias = params
+                        .inertias
+                        .unwrap_or([m1 * l1 * l1 / 12.0, m2 * l2 * l2 / 12.0]);
+                    scaled.masses = [m1 * s[0], m2 * s[1]];
+                    scaled.inertias = Some([inertias[0] * s[0], inertias[1] * s[1]]);
+                    Arm::Planar2(Planar2::new(&scaled).map_err(|e| match e {
+                        Error::Invalid { message, .. } => {
+                            Error::invalid("plant.mass_scale", message)
+                        }
+                        e => e,
+                    })?)
+                }
+                (_, Arm::Chain(chain)) => {
+                    let bodies = chain
+                        .bodies()
+                        .iter()
+                        .zip(&p.mass_scale)
+                        .map(|(b, &s)| {
+                            let mut b = b.clone();
+                            b.inertia.mass *= s;
+                            b.inertia.inertia *= s;
+                            b
+                        })
+                        .collect();
+                    let scaled =
+                        SerialChain::new(chain.name(), bodies, *chain.hand(), *chain.gravity())
+                            .map_err(|e| Error::invalid("plant.mass_scale", e.to_string()))?;
+                    Arm::Chain(Box::new(scaled))
+                }
+                (ArmSpec::Chain(_), Arm::Planar2(_)) => {
+                    return Err(Error::invalid("arm", "internal: a chain built as planar"))
+                }
+            }
+        };
+        Ok(Plant {
+            arm: plant_arm,
+            camera: Camera {
+                focal_px: camera.focal_px * p.focal_length_scale,
+                ..camera.clone()
+            },
+            g_wc: Pose::new(
+                g_wc.p + Vector3::from(p.camera_position_error),
+                g_wc.r * crate::lie::so3_exp(&Vector3::from(p.camera_rotation_error)),
+            ),
         })
     }
 }

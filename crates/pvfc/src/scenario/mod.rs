@@ -96,6 +96,47 @@ pub struct Scenario {
     /// Joint friction in the plant.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub friction: Option<JointFriction>,
+    /// Where the true world differs from the model the controller and observer use: camera
+    /// calibration and arm mass errors (model §13). Absent: the model is exact.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plant: Option<PlantSpec>,
+}
+
+/// The true world where it differs from the controller's model (`[plant]`, model §13). The
+/// controller, the observer and the servo keep the nominal `[camera]` and `[arm]`; the camera
+/// that takes the frames and the arm that moves are these.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantSpec {
+    /// The true camera position minus `camera.position` (m, world axes).
+    #[serde(default)]
+    pub camera_position_error: [f64; 3],
+    /// The true camera orientation is `R_wc exp(r̂)` with this rotation vector `r` (rad, camera
+    /// axes): a calibration error of `|r|` rad.
+    #[serde(default)]
+    pub camera_rotation_error: [f64; 3],
+    /// The true focal length over `camera.focal_length_px`.
+    #[serde(default = "one")]
+    pub focal_length_scale: f64,
+    /// Per link, the true mass over the model's; the link's inertia tensor scales with it
+    /// (a uniformly denser or lighter link, centre of mass unchanged). Empty: all 1.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub mass_scale: Vec<f64>,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+impl Default for PlantSpec {
+    fn default() -> Self {
+        Self {
+            camera_position_error: [0.0; 3],
+            camera_rotation_error: [0.0; 3],
+            focal_length_scale: 1.0,
+            mass_scale: Vec::new(),
+        }
+    }
 }
 
 fn default_lost_after_frames() -> usize {

@@ -115,7 +115,9 @@ impl<'a> FrameSource<'a> {
         if dropped {
             return Ok(FrameOutcome::Dropped);
         }
-        let (camera, target) = (&world.camera, &world.target);
+        // Frames are taken with the true intrinsics; the software reads them with its
+        // calibration (`model`).
+        let (camera, model, target) = (&world.plant.camera, &world.camera, &world.target);
         let projected = camera.project(g_co, target).ok().filter(|f| {
             (0..target.points.len()).all(|i| camera.in_image([f[2 * i], f[2 * i + 1]]))
         });
@@ -165,15 +167,15 @@ impl<'a> FrameSource<'a> {
             }
         };
         let detection = detect_blobs(&image, &cam.detect);
-        let f_bar = observer.predicted_features(camera, target).ok();
+        let f_bar = observer.predicted_features(model, target).ok();
         let assigned = cam
             .tracker
-            .assign(&detection.blobs, f_bar.as_ref(), camera, target);
+            .assign(&detection.blobs, f_bar.as_ref(), model, target);
         if let Some(save) = save.filter(|s| index.is_multiple_of(s.every)) {
             let path = save.dir.join(format!("frame_{index:06}.png"));
             let predicted = f_bar
                 .as_ref()
-                .map(|f| features_to_pixels(camera, f))
+                .map(|f| features_to_pixels(model, f))
                 .unwrap_or_default();
             save_stamped_frame(&path, &image, &detection.blobs, &predicted, t, index)
                 .map_err(|e| Error::output(&path, e))?;

@@ -62,7 +62,7 @@ pub use settings::{
     validate_duration, NoiseSpec, Occlusion, PixelsSpec, SimSettings, Timing, VisionMode,
     MAX_DURATION, MAX_PIXEL_SIGMA, MAX_PLANT_STEPS, MIN_PLANT_STEP,
 };
-pub use world::{Interpolation, JointFriction, TargetMotion, World};
+pub use world::{Interpolation, JointFriction, Plant, TargetMotion, World};
 
 use crate::control::torque::{
     reference_acceleration, reference_velocity, torque_law, JointReference,
@@ -179,7 +179,9 @@ pub fn simulate_with(
     mut progress: impl FnMut(f64),
 ) -> Result<RunResult, Error> {
     let started = std::time::Instant::now();
+    // The controller's model (servo, control error) and the true arm (dynamics, records).
     let arm = &world.arm;
+    let plant = &world.plant;
     let timing = &settings.timing;
     let h = timing.plant_step;
     let total_steps = (settings.duration / h).round() as u64;
@@ -220,7 +222,7 @@ pub fn simulate_with(
                 let index = events.camera_frames;
                 events.camera_frames += 1;
                 if events.target_lost_at.is_none() {
-                    let g_co = world.g_wc.inverse() * g_wo;
+                    let g_co = plant.g_wc.inverse() * g_wo;
                     let outcome = camera.capture(&observer, &g_co, t, index, &mut events)?;
                     let usable = matches!(outcome, FrameOutcome::Features(_));
                     match outcome {
@@ -387,9 +389,9 @@ pub fn simulate_with(
                 saturate_torque(&world.limits, &mut tau_applied);
 
                 // Record the true state.
-                let g_wh = arm.forward_kinematics(&q);
+                let g_wh = plant.arm.forward_kinematics(&q);
                 let g_ho = g_wh.inverse() * g_wo;
-                let g_co = world.g_wc.inverse() * g_wo;
+                let g_co = plant.g_wc.inverse() * g_wo;
                 let x_true = ErrorState {
                     xi: xi.clone(),
                     g_ec: world.g_d.inverse() * g_ho,
@@ -400,7 +402,7 @@ pub fn simulate_with(
                     u_c,
                     u_e: cmd.u_e,
                 };
-                let v = energy(arm, &q, &x_true);
+                let v = energy(&plant.arm, &q, &x_true);
                 let record = Record {
                     t,
                     q: q.clone(),
@@ -415,7 +417,7 @@ pub fn simulate_with(
                     stage_cost: stage_cost(&settings.weights, &x_true, &u),
                     p_wh: g_wh.p.into(),
                     p_wo: g_wo.p.into(),
-                    f: pixel_features(&world.camera, &world.target, &g_co),
+                    f: pixel_features(&plant.camera, &world.target, &g_co),
                     f_bar: pixel_features(&world.camera, &world.target, observer.estimate()),
                     residual: cmd.residual.unwrap_or(f64::NAN),
                     update_us: cmd.update_us.unwrap_or(f64::NAN),
@@ -433,8 +435,8 @@ pub fn simulate_with(
             }
             // Plant (with the plant's own friction, not in the controller's model) and observer.
             (q, dq) = match &world.friction {
-                None => rk4_step_with(arm, &q, &dq, h, |_| tau_applied.clone()),
-                Some(fr) => rk4_step_with(arm, &q, &dq, h, |v| &tau_applied + fr.torque(v)),
+                None => rk4_step_with(&plant.arm, &q, &dq, h, |_| tau_applied.clone()),
+                Some(fr) => rk4_step_with(&plant.arm, &q, &dq, h, |v| &tau_applied + fr.torque(v)),
             }
             .map_err(|e| match e {
                 // Inside an RK4 stage of a blown-up run M(q) is evaluated at non-finite q.

@@ -10,16 +10,22 @@ use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 
 /// Everything a run simulates: immutable model data.
+///
+/// `arm`, `camera` and `g_wc` are the model the controller, the observer and the servo use;
+/// [`plant`](Self::plant) is the true arm and camera, which differ from them under a scenario's
+/// `[plant]` calibration and mass errors (model §13).
 #[derive(Clone, Debug)]
 pub struct World {
-    /// The arm.
+    /// The arm (the controller's model).
     pub arm: Arm,
-    /// The camera intrinsics.
+    /// The camera intrinsics (the controller's calibration).
     pub camera: Camera,
     /// The target's feature points.
     pub target: Target,
-    /// `g_wc`, fixed and known.
+    /// `g_wc`, fixed and known (the controller's calibration).
     pub g_wc: Pose<f64>,
+    /// The true arm and camera.
+    pub plant: Plant,
     /// `g_wo(0)`.
     pub g_wo0: Pose<f64>,
     /// The target's path (None: static).
@@ -37,6 +43,19 @@ pub struct World {
     /// Joint limits of the arm (model §12), one entry per joint (the model's, with the
     /// scenario's `[arm.limits]` in place): the plant saturates the torque at `effort`.
     pub limits: Vec<JointLimits>,
+}
+
+/// The true arm and camera of a [`World`]: a copy of the model's unless the scenario's
+/// `[plant]` gives calibration or mass errors.
+#[derive(Clone, Debug)]
+pub struct Plant {
+    /// The arm that moves (its dynamics integrate the applied torque; its kinematics give the
+    /// true hand pose).
+    pub arm: Arm,
+    /// The intrinsics with which the frames are taken.
+    pub camera: Camera,
+    /// The true camera pose.
+    pub g_wc: Pose<f64>,
 }
 
 /// A target path.
