@@ -209,7 +209,7 @@ enum ReproduceTarget {
         quick: bool,
     },
     /// Robustness of paper-experiment to camera-calibration and arm-mass errors (the embedded
-    /// study `robustness`, 600 runs per controller): success rate and J_I against the error
+    /// study `robustness`, 840 runs per controller): success rate and J_I against the error
     /// level, receding horizon vs passivity law.
     Robustness {
         /// Output directory.

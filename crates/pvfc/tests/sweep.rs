@@ -24,7 +24,7 @@ duration = 0.4
 
 [success]
 settle_window = 0.1
-settle_speed = 10.0
+settle_range = 10.0
 
 [[random]]
 field = "plant.camera_position_error"

@@ -98,7 +98,7 @@ pub fn results_header(study: &Study) -> String {
 }
 
 /// The figure columns of `results.csv`, after the run's identification and axis values.
-pub const RESULT_COLUMNS: [&str; 17] = [
+pub const RESULT_COLUMNS: [&str; 18] = [
     "status",
     "converged",
     "accurate",
@@ -107,6 +107,7 @@ pub const RESULT_COLUMNS: [&str; 17] = [
     "final_rotation_error",
     "final_estimation_error",
     "settle_speed",
+    "settle_range",
     "max_abs_torque",
     "torque_ratio",
     "velocity_ratio",
@@ -180,6 +181,7 @@ pub fn row_line(row: &Row) -> String {
         opt(row.final_rotation_error),
         opt(row.final_estimation_error),
         opt(row.settle_speed),
+        opt(row.settle_range),
         opt(row.max_abs_torque),
         opt(row.torque_ratio),
         opt(row.velocity_ratio),

@@ -39,7 +39,8 @@ pub struct Row {
     pub plan: RunPlan,
     /// How it ended.
     pub status: RowStatus,
-    /// Complete, target never lost, and at rest over the final window.
+    /// Complete, target never lost, and at rest over the final window (every joint within
+    /// `success.settle_range` of a fixed position).
     pub converged: bool,
     /// Converged and within the position and rotation tolerances at the end.
     pub accurate: bool,
@@ -53,6 +54,8 @@ pub struct Row {
     pub final_estimation_error: Option<f64>,
     /// Largest `max_i |q̇_i|` over the final window.
     pub settle_speed: Option<f64>,
+    /// Largest range `max q_i − min q_i` of a joint over the final window.
+    pub settle_range: Option<f64>,
     /// Largest commanded `|τ_i|` over joints and time.
     pub max_abs_torque: Option<f64>,
     /// Largest `|τ_i| / τ̄_i` (no torque limits: `None`).
@@ -81,6 +84,14 @@ struct StudySink {
     cost: f64,
     last: Option<Record>,
     settle_speed: f64,
+    /// Per joint, the smallest and largest position over the final window.
+    window: Vec<(f64, f64)>,
+}
+
+impl StudySink {
+    fn settle_range(&self) -> f64 {
+        self.window.iter().fold(0.0, |m, (lo, hi)| m.max(hi - lo))
+    }
 }
 
 impl RecordSink for StudySink {
@@ -93,6 +104,13 @@ impl RecordSink for StudySink {
         if r.t + 1e-12 >= self.window_start {
             let speed = r.dq.iter().fold(0.0f64, |m, v| m.max(v.abs()));
             self.settle_speed = self.settle_speed.max(speed);
+            if self.window.is_empty() {
+                self.window = r.q.iter().map(|&q| (q, q)).collect();
+            }
+            for ((lo, hi), &q) in self.window.iter_mut().zip(r.q.iter()) {
+                *lo = lo.min(q);
+                *hi = hi.max(q);
+            }
         }
         self.last = Some(r.clone());
         Ok(())
@@ -134,6 +152,7 @@ impl Study {
             cost: 0.0,
             last: None,
             settle_speed: 0.0,
+            window: Vec::new(),
         };
         let mut controller = setup.controller(plan.controller)?;
         let options = SimOptions {
@@ -164,7 +183,7 @@ impl Study {
         let target_lost_at = result.events.target_lost_at;
         let complete = status == RowStatus::Complete;
         let converged =
-            complete && target_lost_at.is_none() && sink.settle_speed <= success.settle_speed;
+            complete && target_lost_at.is_none() && sink.settle_range() <= success.settle_range;
         let final_position_error = last.map(position_error);
         let final_rotation_error = last.map(rotation_error);
         let accurate = converged
@@ -187,6 +206,7 @@ impl Study {
             final_rotation_error,
             final_estimation_error: last.map(|r| r.e_e.norm()),
             settle_speed: last.map(|_| sink.settle_speed),
+            settle_range: last.map(|_| sink.settle_range()),
             max_abs_torque: result.stats.max_abs_torque().into_iter().reduce(f64::max),
             torque_ratio,
             velocity_ratio,
@@ -213,6 +233,7 @@ impl Row {
             final_rotation_error: None,
             final_estimation_error: None,
             settle_speed: None,
+            settle_range: None,
             max_abs_torque: None,
             torque_ratio: None,
             velocity_ratio: None,

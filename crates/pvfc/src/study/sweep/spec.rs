@@ -88,9 +88,11 @@ pub struct SuccessSpec {
     /// Length of the final window over which the arm must be at rest (s).
     #[serde(default = "default_settle_window")]
     pub settle_window: f64,
-    /// Largest joint speed `max_i |q̇_i|` in the final window of a converged run (rad/s or m/s).
-    #[serde(default = "default_settle_speed")]
-    pub settle_speed: f64,
+    /// Largest range of a joint's position (`max q_i − min q_i`) over the final window of a
+    /// converged run (rad or m): the arm has come to rest, up to the jitter the image noise
+    /// causes.
+    #[serde(default = "default_settle_range")]
+    pub settle_range: f64,
     /// Largest final position error `‖p_er‖` of an accurate run (m).
     #[serde(default = "default_position_tolerance")]
     pub position_tolerance: f64,
@@ -102,7 +104,7 @@ pub struct SuccessSpec {
 fn default_settle_window() -> f64 {
     0.5
 }
-fn default_settle_speed() -> f64 {
+fn default_settle_range() -> f64 {
     0.01
 }
 fn default_position_tolerance() -> f64 {
@@ -116,7 +118,7 @@ impl Default for SuccessSpec {
     fn default() -> Self {
         Self {
             settle_window: default_settle_window(),
-            settle_speed: default_settle_speed(),
+            settle_range: default_settle_range(),
             position_tolerance: default_position_tolerance(),
             rotation_tolerance: default_rotation_tolerance(),
         }
@@ -332,7 +334,7 @@ impl Study {
         let s = &spec.success;
         for (field, v) in [
             ("success.settle_window", s.settle_window),
-            ("success.settle_speed", s.settle_speed),
+            ("success.settle_range", s.settle_range),
             ("success.position_tolerance", s.position_tolerance),
             ("success.rotation_tolerance", s.rotation_tolerance),
         ] {

@@ -159,6 +159,20 @@ pub fn summarize(study: &Study, results: &Path, out: &Path) -> Result<SweepSumma
     })
 }
 
+/// A number for reading: six significant digits at most, trailing zeros dropped.
+fn readable(x: f64) -> String {
+    if x == 0.0 || !x.is_finite() {
+        return format!("{x}");
+    }
+    let digits = (5 - x.abs().log10().floor() as i32).clamp(0, 12) as usize;
+    let s = format!("{x:.digits$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
+}
+
 /// The random axes' spreads at a level, as text (`plant.camera_position_error σ = 0.01`).
 fn spreads_at(study: &Study, level: f64) -> String {
     study
@@ -171,7 +185,7 @@ fn spreads_at(study: &Study, level: f64) -> String {
                 Distribution::Normal => "σ",
                 _ => "±",
             };
-            format!("{} {name} {}", a.field, format_number(a.spread() * level))
+            format!("{} {name} {}", a.field, readable(a.spread() * level))
         })
         .collect::<Vec<_>>()
         .join(", ")
@@ -315,10 +329,10 @@ fn markdown(
     let sc = &spec.success;
     let _ = writeln!(
         s,
-        "\n**Converged**: the run completed, never lost the target, and max |q̇ᵢ| ≤ {} over its last {} s. \
+        "\n**Converged**: the run completed, never lost the target, and every joint stayed within a range of {} over its last {} s. \
          **Accurate**: converged, and at the end ‖p_er‖ ≤ {} m and ‖e_R,r‖ ≤ {} (the true hand-to-object error). \
          J_I (eq. 33) over {}; quantiles to within 0.1 %.\n",
-        format_number(sc.settle_speed),
+        format_number(sc.settle_range),
         format_number(sc.settle_window),
         format_number(sc.position_tolerance),
         format_number(sc.rotation_tolerance),
