@@ -9,7 +9,12 @@ use pvfc::Error;
 use serde_json::Value;
 
 fn paper(values: &[(&str, Value)]) -> Scenario {
-    let s = Scenario::load("paper-sim").expect("embedded");
+    scenario("paper-sim", values)
+}
+
+/// An embedded scenario with these fields set.
+fn scenario(name: &str, values: &[(&str, Value)]) -> Scenario {
+    let s = Scenario::load(name).expect("embedded");
     let values: Vec<(String, Value)> = values
         .iter()
         .map(|(k, v)| (k.to_string(), v.clone()))
@@ -54,14 +59,7 @@ fn a_camera_offset_offsets_the_final_hand_pose_by_as_much_on_a_six_joint_arm() {
     // translation R_woᵀ δ: ‖p_er‖ → ‖δ‖, ‖e_R,r‖ → 0.
     let delta: [f64; 3] = [0.01, -0.005, 0.0];
     let norm = (delta[0] * delta[0] + delta[1] * delta[1]).sqrt();
-    let ur5 = |values: &[(&str, Value)]| {
-        let s = Scenario::load("ur5-3d").expect("embedded");
-        let values: Vec<(String, Value)> = values
-            .iter()
-            .map(|(k, v)| (k.to_string(), v.clone()))
-            .collect();
-        s.with_values(&values).expect("valid values")
-    };
+    let ur5 = |values: &[(&str, Value)]| scenario("ur5-3d", values);
     let run = |s: &Scenario| {
         let (run, _) = s
             .build()

@@ -241,6 +241,21 @@ fn write_atomic(path: &Path, text: &[u8]) -> Result<(), Error> {
     std::fs::rename(&tmp, path).map_err(|e| Error::output(path, e))
 }
 
+/// Finishes a whole study's folder once `results.csv` is in place: `study.toml`,
+/// `summary.md` and the figures.
+fn finish_whole(study: &Study, results: PathBuf, out: &Path) -> Result<SweepOutcome, Error> {
+    let study_path = out.join("study.toml");
+    write_atomic(&study_path, study.to_toml().as_bytes())?;
+    let summary = summarize(study, &results, out)?;
+    let mut files = vec![results, study_path];
+    files.extend(summary.files.iter().cloned());
+    Ok(SweepOutcome {
+        runs: study.runs(),
+        files,
+        summary: Some(summary),
+    })
+}
+
 /// Runs a study (or one shard of it) into `out`: `results.csv` and `study.toml`, plus
 /// `summary.md` and the figures for a whole study, or `shard.json` for a shard.
 /// `progress(done, total)` is called after every run.
@@ -294,37 +309,25 @@ pub fn run_sweep(
     writer.flush().map_err(|e| Error::output(&partial, e))?;
     drop(writer);
     std::fs::rename(&partial, &results).map_err(|e| Error::output(&results, e))?;
+    let Some(s) = options.shard else {
+        return finish_whole(study, results, out);
+    };
     let study_path = out.join("study.toml");
     write_atomic(&study_path, study.to_toml().as_bytes())?;
-    let mut files = vec![results.clone(), study_path];
-    match options.shard {
-        Some(s) => {
-            let path = out.join("shard.json");
-            let info = serde_json::json!({
-                "study": study.spec().name,
-                "digest": study.digest(),
-                "shard": s.index,
-                "of": s.count,
-                "runs": total,
-            });
-            write_atomic(&path, format!("{info:#}\n").as_bytes())?;
-            files.push(path);
-            Ok(SweepOutcome {
-                runs: total,
-                files,
-                summary: None,
-            })
-        }
-        None => {
-            let summary = summarize(study, &results, out)?;
-            files.extend(summary.files.iter().cloned());
-            Ok(SweepOutcome {
-                runs: total,
-                files,
-                summary: Some(summary),
-            })
-        }
-    }
+    let path = out.join("shard.json");
+    let info = serde_json::json!({
+        "study": study.spec().name,
+        "digest": study.digest(),
+        "shard": s.index,
+        "of": s.count,
+        "runs": total,
+    });
+    write_atomic(&path, format!("{info:#}\n").as_bytes())?;
+    Ok(SweepOutcome {
+        runs: total,
+        files: vec![results, study_path, path],
+        summary: None,
+    })
 }
 
 /// Writes a whole study's `results.csv` from its rows' lines (in run order, as
@@ -348,16 +351,7 @@ pub fn write_results(study: &Study, lines: &[String], out: &Path) -> Result<Swee
         text.push_str(l);
     }
     write_atomic(&results, text.as_bytes())?;
-    let study_path = out.join("study.toml");
-    write_atomic(&study_path, study.to_toml().as_bytes())?;
-    let summary = summarize(study, &results, out)?;
-    let mut files = vec![results, study_path];
-    files.extend(summary.files.iter().cloned());
-    Ok(SweepOutcome {
-        runs: lines.len(),
-        files,
-        summary: Some(summary),
-    })
+    finish_whole(study, results, out)
 }
 
 /// Merges the shard folders of one study into `out`: the same `results.csv` (byte for byte),
@@ -531,14 +525,5 @@ pub fn merge_shards(dirs: &[PathBuf], out: &Path) -> Result<SweepOutcome, Error>
     writer.flush().map_err(|e| Error::output(&partial, e))?;
     drop(writer);
     std::fs::rename(&partial, &results).map_err(|e| Error::output(&results, e))?;
-    let study_path = out.join("study.toml");
-    write_atomic(&study_path, study.to_toml().as_bytes())?;
-    let summary = summarize(&study, &results, out)?;
-    let mut files = vec![results, study_path];
-    files.extend(summary.files.iter().cloned());
-    Ok(SweepOutcome {
-        runs: study.runs(),
-        files,
-        summary: Some(summary),
-    })
+    finish_whole(&study, results, out)
 }
