@@ -25,6 +25,7 @@ use std::time::Instant;
 struct Pendulum;
 
 impl OcpProblem for Pendulum {
+    type StageRecord = ();
     fn state_dim(&self) -> usize {
         2
     }

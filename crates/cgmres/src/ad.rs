@@ -268,8 +268,13 @@ pub(crate) fn stage_gradient<P: OcpProblem>(
     lam: &[f64],
     gx: &mut [f64],
     gu: &mut [f64],
+    record: Option<&P::StageRecord>,
 ) {
-    if !p.stage_gradient(t, x, u, dt, lam, gx, gu) {
+    let done = match record {
+        Some(r) => p.stage_gradient_recorded(t, x, u, dt, lam, gx, gu, r),
+        None => p.stage_gradient(t, x, u, dt, lam, gx, gu),
+    };
+    if !done {
         ad.stage_gradient(p, t, x, u, dt, lam, gx, gu);
     }
 }
@@ -287,10 +292,15 @@ pub(crate) fn constraint_vjp<P: OcpProblem>(
     w: &[f64],
     gx: &mut [f64],
     gu: &mut [f64],
+    record: Option<&P::StageRecord>,
 ) {
     gx.iter_mut().for_each(|v| *v = 0.0);
     gu.iter_mut().for_each(|v| *v = 0.0);
-    if !p.constraint_vjp(t, x, u, w, gx, gu) {
+    let done = match record {
+        Some(r) => p.constraint_vjp_recorded(t, x, u, w, gx, gu, r),
+        None => p.constraint_vjp(t, x, u, w, gx, gu),
+    };
+    if !done {
         ad.constraint_vjp(p, t, x, u, w, gx, gu);
     }
 }
@@ -362,7 +372,9 @@ fn rel_err(h: &[f64], a: &[f64]) -> f64 {
 
 /// Compares a problem's hand-written derivatives with the AD path at the given points, so that an
 /// override of [`OcpProblem::stage_gradient`] / [`OcpProblem::terminal_gradient`] can be tested
-/// (e.g. `assert!(err < 1e-9)`). Allocates; not for the real-time loop.
+/// (e.g. `assert!(err < 1e-9)`). The recorded path of a sweep is compared too: the step of
+/// [`OcpProblem::step_recorded`] with `step`, and [`OcpProblem::stage_gradient_recorded`] with
+/// that record against AD (both in `stage_max_error`). Allocates; not for the real-time loop.
 pub fn check_derivatives<P: OcpProblem>(
     problem: &P,
     points: &[DerivativePoint<'_>],
@@ -372,6 +384,8 @@ pub fn check_derivatives<P: OcpProblem>(
     let mut ad = AdScratch::new(nx, nu, 0);
     let (mut hx, mut hu, mut ax, mut au) =
         (vec![0.0; nx], vec![0.0; nu], vec![0.0; nx], vec![0.0; nu]);
+    let mut sx = vec![0.0; nx];
+    let mut record = P::StageRecord::default();
     let mut out = DerivativeCheck {
         stage_max_error: None,
         terminal_max_error: None,
@@ -404,6 +418,35 @@ pub fn check_derivatives<P: OcpProblem>(
             let prev = out.stage_max_error.unwrap_or(0.0);
             out.stage_max_error = Some(if e.is_nan() { f64::NAN } else { prev.max(e) });
         }
+        // The recorded path of a sweep: `step_recorded` (its step against `step`), then
+        // `stage_gradient_recorded` with that record, against AD.
+        problem.step_recorded(p.t, p.x, p.u, p.dt, &mut sx, &mut record);
+        problem.step(p.t, p.x, p.u, p.dt, &mut ax);
+        let step_err = rel_err(&sx, &ax);
+        if problem.stage_gradient_recorded(
+            p.t,
+            p.x,
+            p.u,
+            p.dt,
+            p.lambda_next,
+            &mut hx,
+            &mut hu,
+            &record,
+        ) {
+            ad.stage_gradient(
+                problem,
+                p.t,
+                p.x,
+                p.u,
+                p.dt,
+                p.lambda_next,
+                &mut ax,
+                &mut au,
+            );
+            let e = rel_err(&hx, &ax).max(rel_err(&hu, &au)).max(step_err);
+            let prev = out.stage_max_error.unwrap_or(0.0);
+            out.stage_max_error = Some(if e.is_nan() { f64::NAN } else { prev.max(e) });
+        }
         if problem.terminal_gradient(p.t, p.x, &mut hx) {
             ad.terminal_gradient(problem, p.t, p.x, &mut ax);
             let e = rel_err(&hx, &ax);
@@ -431,9 +474,16 @@ pub struct ConstraintPoint<'a> {
     pub weights: &'a [f64],
 }
 
+/// The step `Δτ` at which [`check_constraint_derivatives`] writes the record it hands to the
+/// recorded constraint hooks (the constraints do not depend on Δτ; the record may).
+const RECORD_STEP: f64 = 1e-3;
+
 /// Compares a problem's hand-written [`OcpProblem::constraint_vjp`] with the AD path at the given
 /// points: the largest relative error (as in [`DerivativeCheck`]) over `[wᵀ∂c/∂x, wᵀ∂c/∂u]`, or
-/// `None` where the hook returned `false` at every point. The hand-written path is called with
+/// `None` where the hook returned `false` at every point. The recorded path
+/// ([`OcpProblem::constraints_recorded`], [`OcpProblem::constraint_vjp_recorded`] with a record
+/// from [`OcpProblem::step_recorded`]) is compared too: its values with `constraints`, its product
+/// with AD. The hand-written path is called with
 /// non-zero `gx`, `gu` so that one that overwrites instead of adding is caught. Allocates.
 pub fn check_constraint_derivatives<P: OcpProblem>(
     problem: &P,
@@ -446,6 +496,9 @@ pub fn check_constraint_derivatives<P: OcpProblem>(
     let (mut hx, mut hu, mut ax, mut au) =
         (vec![0.0; nx], vec![0.0; nu], vec![0.0; nx], vec![0.0; nu]);
     let mut out: Option<f64> = None;
+    let mut sx = vec![0.0; nx];
+    let (mut c_plain, mut c_rec) = (vec![0.0; nc], vec![0.0; nc]);
+    let mut record = P::StageRecord::default();
     for p in points {
         check_lengths([
             ("x", p.x.len(), nx),
@@ -468,6 +521,20 @@ pub fn check_constraint_derivatives<P: OcpProblem>(
                 .for_each(|(k, v)| *v += 1.0 + k as f64);
             ad.constraint_vjp(problem, p.t, p.x, p.u, p.weights, &mut ax, &mut au);
             let e = rel_err(&hx, &ax).max(rel_err(&hu, &au));
+            let prev = out.unwrap_or(0.0);
+            out = Some(if e.is_nan() { f64::NAN } else { prev.max(e) });
+        }
+        // The recorded path (record from `step_recorded` at RECORD_STEP): values against
+        // `constraints`, the product against AD.
+        problem.step_recorded(p.t, p.x, p.u, RECORD_STEP, &mut sx, &mut record);
+        problem.constraints(p.t, p.x, p.u, &mut c_plain);
+        problem.constraints_recorded(p.t, p.x, p.u, &mut c_rec, &record);
+        let values_err = rel_err(&c_rec, &c_plain);
+        hx.iter_mut().for_each(|v| *v = 0.0);
+        hu.iter_mut().for_each(|v| *v = 0.0);
+        if problem.constraint_vjp_recorded(p.t, p.x, p.u, p.weights, &mut hx, &mut hu, &record) {
+            ad.constraint_vjp(problem, p.t, p.x, p.u, p.weights, &mut ax, &mut au);
+            let e = rel_err(&hx, &ax).max(rel_err(&hu, &au)).max(values_err);
             let prev = out.unwrap_or(0.0);
             out = Some(if e.is_nan() { f64::NAN } else { prev.max(e) });
         }

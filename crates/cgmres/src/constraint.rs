@@ -93,11 +93,15 @@ impl Constraints {
         dt: f64,
         gx: &mut [f64],
         gu: &mut [f64],
+        record: Option<&P::StageRecord>,
     ) {
         if self.nc == 0 {
             return;
         }
-        p.constraints(t, x, u, &mut self.c);
+        match record {
+            Some(r) => p.constraints_recorded(t, x, u, &mut self.c, r),
+            None => p.constraints(t, x, u, &mut self.c),
+        }
         for c in self.c.iter_mut() {
             *c = self.barrier.derivative(*c);
         }
@@ -106,7 +110,7 @@ impl Constraints {
                 *c -= self.barrier.derivative(c0);
             }
         }
-        constraint_vjp(p, ad, t, x, u, &self.c, &mut self.gx, &mut self.gu);
+        constraint_vjp(p, ad, t, x, u, &self.c, &mut self.gx, &mut self.gu, record);
         if dt != 0.0 {
             for (g, &a) in gx.iter_mut().zip(&self.gx) {
                 *g += dt * a;

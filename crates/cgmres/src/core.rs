@@ -13,7 +13,7 @@ use crate::settings::Settings;
 
 /// The problem with its dimensions, bounds and AD scratch: everything an evaluation of F needs.
 #[derive(Clone, Debug)]
-pub(crate) struct Core<P> {
+pub(crate) struct Core<P: OcpProblem> {
     pub p: P,
     pub settings: Settings,
     pub nx: usize,
@@ -28,6 +28,10 @@ pub(crate) struct Core<P> {
     pub t0: f64,
     gx: Vec<f64>,
     xtmp: Vec<f64>,
+    /// The stages' forward records of the last forward sweep ([`OcpProblem::StageRecord`]).
+    records: Vec<P::StageRecord>,
+    /// One record for the stage-by-stage multiple-shooting residual.
+    record: P::StageRecord,
 }
 
 /// Adds the dummy-input terms to one stage's residual block `f` at the block `z = [u; v; μ]`:
@@ -60,9 +64,10 @@ fn stage_gradients<P: OcpProblem>(
     lam: &[f64],
     gx: &mut [f64],
     gu: &mut [f64],
+    record: Option<&P::StageRecord>,
 ) {
-    stage_gradient(p, ad, t, x, u, dt, lam, gx, gu);
-    cons.add_stage(p, ad, t, x, u, dt, gx, gu);
+    stage_gradient(p, ad, t, x, u, dt, lam, gx, gu, record);
+    cons.add_stage(p, ad, t, x, u, dt, gx, gu, record);
 }
 
 impl<P: OcpProblem> Core<P> {
@@ -85,6 +90,8 @@ impl<P: OcpProblem> Core<P> {
             t0: 0.0,
             gx: vec![0.0; nx],
             xtmp: vec![0.0; nx],
+            records: (0..n).map(|_| P::StageRecord::default()).collect(),
+            record: P::StageRecord::default(),
         }
     }
 
@@ -122,7 +129,8 @@ impl<P: OcpProblem> Core<P> {
             let xi = &done[i * nx..];
             let xn = &mut rest[..nx];
             let ui = &u[i * nz..i * nz + nu];
-            self.p.step(t + i as f64 * dt, xi, ui, dt, xn);
+            self.p
+                .step_recorded(t + i as f64 * dt, xi, ui, dt, xn, &mut self.records[i]);
             if let Some((ox, _)) = off {
                 for (a, &o) in xn.iter_mut().zip(&ox[i * nx..(i + 1) * nx]) {
                     *a -= o;
@@ -156,6 +164,7 @@ impl<P: OcpProblem> Core<P> {
                 lnext,
                 li,
                 &mut fi[..nu],
+                Some(&self.records[i]),
             );
             if i >= 1 {
                 if let Some((_, ol)) = off {
@@ -193,7 +202,8 @@ impl<P: OcpProblem> Core<P> {
             };
             let zi = &u[i * nz..(i + 1) * nz];
             let ti = t + i as f64 * dt;
-            self.p.step(ti, xi, &zi[..nu], dt, &mut self.xtmp);
+            self.p
+                .step_recorded(ti, xi, &zi[..nu], dt, &mut self.xtmp, &mut self.record);
             for ((r, &a), &b) in fx[i * nx..(i + 1) * nx]
                 .iter_mut()
                 .zip(&self.xtmp)
@@ -213,6 +223,7 @@ impl<P: OcpProblem> Core<P> {
                 &ls_ms[i * nx..(i + 1) * nx],
                 &mut self.gx,
                 &mut fi[..nu],
+                Some(&self.record),
             );
             add_bound_terms(&self.bounds, nu, zi, fi);
             if i >= 1 {
@@ -259,6 +270,7 @@ impl<P: OcpProblem> Core<P> {
             &self.xtmp,
             &mut self.gx,
             &mut f[..nu],
+            None,
         );
         add_bound_terms(&self.bounds, nu, z, f);
     }

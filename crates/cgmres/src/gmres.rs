@@ -27,13 +27,66 @@ pub(crate) struct Gmres {
     g: Vec<f64>,
     y: Vec<f64>,
     w: Vec<f64>,
+    /// Dot products and norms with four independent partial sums ([`dot`]) instead of the
+    /// serial sum: the real-time update's GMRES. The Newton solves keep the serial sum, whose
+    /// round-off their tolerance tests were set against.
+    lanes: bool,
 }
 
+/// `aᵀb`, with [`dot`]'s four partial sums or serially.
+#[inline]
+fn dot_with(lanes: bool, a: &[f64], b: &[f64]) -> f64 {
+    if lanes {
+        dot(a, b)
+    } else {
+        a.iter().zip(b).map(|(a, b)| a * b).sum()
+    }
+}
+
+/// `‖a‖`, with [`dot`]'s four partial sums or serially.
+#[inline]
+fn norm_with(lanes: bool, a: &[f64]) -> f64 {
+    if lanes {
+        norm_fast(a)
+    } else {
+        norm(a)
+    }
+}
+
+/// `aᵀb` with four independent partial sums (lanes `k mod 4`), so that the compiler can keep
+/// them in one vector register instead of a serial chain of additions.
+#[inline]
 fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(a, b)| a * b).sum()
+    debug_assert_eq!(a.len(), b.len());
+    let mut acc = [0.0f64; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for k in 0..4 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let mut tail = 0.0;
+    for (x, y) in ra.iter().zip(rb) {
+        tail += x * y;
+    }
+    (acc[0] + acc[2]) + (acc[1] + acc[3]) + tail
 }
 
+/// `a ← a · s`.
+#[inline]
+fn scale_by(a: &mut [f64], s: f64) {
+    a.iter_mut().for_each(|v| *v *= s);
+}
+
+/// `‖a‖` by a serial sum (the residual norms reported and the initial solves' tests).
 pub(crate) fn norm(a: &[f64]) -> f64 {
+    a.iter().map(|v| v * v).sum::<f64>().sqrt()
+}
+
+/// `‖a‖` with [`dot`]'s independent partial sums.
+#[inline]
+fn norm_fast(a: &[f64]) -> f64 {
     dot(a, a).sqrt()
 }
 
@@ -49,6 +102,15 @@ impl Gmres {
             g: vec![0.0; kmax + 1],
             y: vec![0.0; kmax],
             w: vec![0.0; n],
+            lanes: false,
+        }
+    }
+
+    /// [`Gmres::new`] with the four-lane dot products (the real-time update).
+    pub(crate) fn with_lanes(n: usize, kmax: usize) -> Self {
+        Self {
+            lanes: true,
+            ..Self::new(n, kmax)
         }
     }
 
@@ -65,9 +127,10 @@ impl Gmres {
     ) -> GmresOutcome {
         let n = self.n;
         let kmax = self.kmax;
+        let lanes = self.lanes;
         debug_assert_eq!(b.len(), n);
         debug_assert_eq!(x.len(), n);
-        let bnorm = norm(b);
+        let bnorm = norm_with(lanes, b);
         // r0 = b − A x0
         let applied_initial_guess = x.iter().any(|&v| v != 0.0);
         if applied_initial_guess {
@@ -78,7 +141,7 @@ impl Gmres {
         } else {
             self.basis[..n].copy_from_slice(b);
         }
-        let beta = norm(&self.basis[..n]);
+        let beta = norm_with(lanes, &self.basis[..n]);
         let scale = if bnorm > 0.0 { bnorm } else { 1.0 };
         if beta == 0.0 || !beta.is_finite() {
             return GmresOutcome {
@@ -88,8 +151,10 @@ impl Gmres {
                 applied_initial_guess,
             };
         }
-        for v in &mut self.basis[..n] {
-            *v /= beta;
+        if lanes {
+            scale_by(&mut self.basis[..n], 1.0 / beta);
+        } else {
+            self.basis[..n].iter_mut().for_each(|v| *v /= beta);
         }
         self.g.iter_mut().for_each(|v| *v = 0.0);
         self.g[0] = beta;
@@ -102,17 +167,24 @@ impl Gmres {
             // Modified Gram–Schmidt.
             for j in 0..=k {
                 let vj = &done[j * n..(j + 1) * n];
-                let hjk = dot(&self.w, vj);
+                let hjk = dot_with(lanes, &self.w, vj);
                 self.hess[j * kmax + k] = hjk;
                 for (wi, &vi) in self.w.iter_mut().zip(vj) {
                     *wi -= hjk * vi;
                 }
             }
-            let hnext = norm(&self.w);
+            let hnext = norm_with(lanes, &self.w);
             self.hess[(k + 1) * kmax + k] = hnext;
             if hnext > 0.0 {
-                for (v, &wi) in rest[..n].iter_mut().zip(&self.w) {
-                    *v = wi / hnext;
+                if lanes {
+                    let inv = 1.0 / hnext;
+                    for (v, &wi) in rest[..n].iter_mut().zip(&self.w) {
+                        *v = wi * inv;
+                    }
+                } else {
+                    for (v, &wi) in rest[..n].iter_mut().zip(&self.w) {
+                        *v = wi / hnext;
+                    }
                 }
             }
             // Apply previous rotations to the new column, then a new one.
@@ -176,6 +248,20 @@ impl Gmres {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn dot_matches_the_serial_sum_for_every_remainder() {
+        for n in 0..13 {
+            let a: Vec<f64> = (0..n).map(|k| 0.5 + k as f64).collect();
+            let b: Vec<f64> = (0..n).map(|k| 1.0 - 0.25 * k as f64).collect();
+            let serial: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
+            assert!(
+                (dot(&a, &b) - serial).abs() <= 1e-12 * serial.abs().max(1.0),
+                "n = {n}: {} vs {serial}",
+                dot(&a, &b)
+            );
+        }
+    }
 
     #[test]
     fn gmres_solves_small_nonsymmetric_system_exactly_in_n_steps() {

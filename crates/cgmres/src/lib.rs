@@ -16,7 +16,13 @@
 //!   for Euler exactly `∂H/∂u`, `H = l + λᵀf`), plus the dummy-input rows for bounds.
 //! - Continuation `Ḟ = −ζF`: `F_U U̇ = −ζF − F_x ẋ − F_t`, solved by matrix-free GMRES with
 //!   forward differences of step h, `k_max` iterations, warm-started from the previous U̇;
-//!   `U ← U + U̇ Δt`.
+//!   `U ← U + U̇ Δt`. Single shooting costs `k_max + 2` residual sweeps per update (the warm
+//!   start's residual from one sweep at `(U + hU̇, x + hẋ, t + h)`, the Krylov products based at
+//!   `(U, x, t)`).
+//! - Each forward sweep may keep per-stage quantities for its backward sweep
+//!   ([`OcpProblem::StageRecord`], [`OcpProblem::step_recorded`]), in storage the solver
+//!   allocates once, so a hand-written stage gradient need not recompute the stage's forward
+//!   pass.
 //! - Bounds `u_min ≤ u_j ≤ u_max` by Ohtsuka's dummy input: `(u − u_min)(u − u_max) + v² = 0`,
 //!   penalty `−r_v v` in `l`, multiplier `μ`; per stage the unknowns are `[u; v; μ]`.
 //! - Constraints `c(t, x, u) ≤ 0` ([`OcpProblem::constraints`]) by a relaxed logarithmic
@@ -68,6 +74,7 @@
 //! /// `ẋ = u` from `x_0 = 1` to 0, with the input limit `u ≥ −0.5`, i.e. `c = −u − 0.5 ≤ 0`.
 //! struct Limited;
 //! impl OcpProblem for Limited {
+//!     type StageRecord = ();
 //!     fn state_dim(&self) -> usize { 1 }
 //!     fn input_dim(&self) -> usize { 1 }
 //!     fn dynamics<S: Real>(&self, _t: S, _x: &[S], u: &[S], dx: &mut [S]) { dx[0] = u[0]; }
@@ -132,6 +139,7 @@
 //! /// `ẋ = u`, `l = ½u²`, `φ = (x² − 1)²`: from `x_0 = 0`, `U = 0` is a saddle.
 //! struct Wells;
 //! impl OcpProblem for Wells {
+//!     type StageRecord = ();
 //!     fn state_dim(&self) -> usize { 1 }
 //!     fn input_dim(&self) -> usize { 1 }
 //!     fn dynamics<S: Real>(&self, _t: S, _x: &[S], u: &[S], dx: &mut [S]) { dx[0] = u[0]; }
@@ -161,6 +169,7 @@
 //! struct Pendulum;
 //!
 //! impl OcpProblem for Pendulum {
+//!     type StageRecord = ();
 //!     fn state_dim(&self) -> usize { 2 }
 //!     fn input_dim(&self) -> usize { 1 }
 //!     fn dynamics<S: Real>(&self, _t: S, x: &[S], u: &[S], dx: &mut [S]) {

@@ -84,7 +84,7 @@ pub(crate) fn max_abs(a: &[f64]) -> f64 {
 
 /// `J_d`, `g = Δτ F` and `H v` at a fixed `(t, x_0)`, on the solver's core (single-shooting
 /// sweeps, whatever the solver's shooting).
-pub(crate) struct Objective<'a, P> {
+pub(crate) struct Objective<'a, P: OcpProblem> {
     core: &'a mut Core<P>,
     t: f64,
     x0: &'a [f64],

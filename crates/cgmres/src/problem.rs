@@ -174,6 +174,15 @@ impl Barrier {
 /// [`terminal_gradient`](OcpProblem::terminal_gradient); check it against AD with
 /// [`check_derivatives`](crate::check_derivatives).
 pub trait OcpProblem {
+    /// Forward quantities of one stage that the problem keeps from the forward sweep for the
+    /// backward (costate) sweep: written by [`step_recorded`](OcpProblem::step_recorded), read by
+    /// [`stage_gradient_recorded`](OcpProblem::stage_gradient_recorded),
+    /// [`constraints_recorded`](OcpProblem::constraints_recorded) and
+    /// [`constraint_vjp_recorded`](OcpProblem::constraint_vjp_recorded). The solver owns one per
+    /// stage, allocated at construction (`Default`) and reused, so a record must not allocate when
+    /// written. A problem without one writes `type StageRecord = ();`.
+    type StageRecord: Clone + Default + std::fmt::Debug;
+
     /// State dimension `n_x > 0`.
     fn state_dim(&self) -> usize;
     /// Input dimension `n_u > 0`.
@@ -197,6 +206,69 @@ pub trait OcpProblem {
         for (xn, &xi) in x_next.iter_mut().zip(x) {
             *xn = xi + *xn * dt;
         }
+    }
+
+    /// [`step`](OcpProblem::step) in f64 that may also keep the stage's forward quantities in
+    /// `record` for the backward sweep. The solver calls it in every forward sweep and hands the
+    /// same record, unchanged, to the `*_recorded` hooks of the same stage, i.e. at the same
+    /// `(t, x, u)` and `Δτ`, before the next forward sweep overwrites it. Default: `step`.
+    fn step_recorded(
+        &self,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        dt: f64,
+        x_next: &mut [f64],
+        _record: &mut Self::StageRecord,
+    ) {
+        self.step(t, x, u, dt, x_next);
+    }
+
+    /// [`stage_gradient`](OcpProblem::stage_gradient) with the stage's `record` from
+    /// [`step_recorded`](OcpProblem::step_recorded) at the same `(t, x, u, Δτ)`; same contract
+    /// and result. Default: `stage_gradient`.
+    #[allow(clippy::too_many_arguments)]
+    fn stage_gradient_recorded(
+        &self,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        dt: f64,
+        lambda_next: &[f64],
+        grad_x: &mut [f64],
+        grad_u: &mut [f64],
+        _record: &Self::StageRecord,
+    ) -> bool {
+        self.stage_gradient(t, x, u, dt, lambda_next, grad_x, grad_u)
+    }
+
+    /// [`constraints`](OcpProblem::constraints) in f64 with the stage's `record`; the same
+    /// values. Default: `constraints`.
+    fn constraints_recorded(
+        &self,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        c: &mut [f64],
+        _record: &Self::StageRecord,
+    ) {
+        self.constraints(t, x, u, c);
+    }
+
+    /// [`constraint_vjp`](OcpProblem::constraint_vjp) with the stage's `record`; same contract
+    /// and result. Default: `constraint_vjp`.
+    #[allow(clippy::too_many_arguments)]
+    fn constraint_vjp_recorded(
+        &self,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        w: &[f64],
+        gx: &mut [f64],
+        gu: &mut [f64],
+        _record: &Self::StageRecord,
+    ) -> bool {
+        self.constraint_vjp(t, x, u, w, gx, gu)
     }
 
     /// Input bounds (read once, at solver construction). Default: none.

@@ -4,7 +4,7 @@ use std::time::{Duration, Instant};
 
 use crate::core::Core;
 use crate::error::CgmresError;
-use crate::gmres::{norm, Gmres};
+use crate::gmres::{norm, Gmres, GmresOutcome};
 use crate::problem::{Barrier, InputBound, OcpProblem};
 use crate::settings::{Settings, Shooting};
 
@@ -16,7 +16,9 @@ pub struct UpdateReport {
     pub residual_norm: f64,
     /// GMRES iterations performed (≤ `k_max`).
     pub gmres_iterations: usize,
-    /// Final GMRES residual, relative: `‖b − F_U U̇‖ / ‖b‖`.
+    /// Final GMRES residual, relative to the warm start's: `‖b − F_U U̇‖ / ‖b − F_U U̇₀‖`
+    /// (single shooting, where GMRES solves for `U̇ − U̇₀`), `‖b − F_U U̇‖ / ‖b‖` (multiple
+    /// shooting).
     pub gmres_residual: f64,
     /// GMRES stopped early because `Settings::time_budget` was spent.
     pub budget_exhausted: bool,
@@ -43,7 +45,7 @@ pub struct NewtonReport {
 /// and steps `U ← U + U̇ Δt`. All buffers are allocated in [`Cgmres::new`]; `update` does not
 /// allocate.
 #[derive(Clone, Debug)]
-pub struct Cgmres<P> {
+pub struct Cgmres<P: OcpProblem> {
     pub(crate) core: Core<P>,
     pub(crate) u: Vec<f64>,
     pub(crate) udot: Vec<f64>,
@@ -58,6 +60,8 @@ pub struct Cgmres<P> {
     fw: Vec<f64>,
     b: Vec<f64>,
     u_pert: Vec<f64>,
+    /// Single shooting: the correction `W = U̇ − U̇₀` GMRES solves for.
+    dw: Vec<f64>,
     pred: Vec<f64>,
     lams: Vec<f64>,
     xs_w: Vec<f64>,
@@ -184,13 +188,14 @@ impl<P: OcpProblem> Cgmres<P> {
             fw: vec![0.0; dim],
             b: vec![0.0; dim],
             u_pert: vec![0.0; dim],
+            dw: vec![0.0; dim],
             pred: vec![0.0; (n + 1) * nx],
             lams: vec![0.0; (n + 1) * nx],
             xs_w: vec![0.0; (n + 1) * nx],
             ls_w: vec![0.0; (n + 1) * nx],
             x0p: vec![0.0; nx],
             xdot: vec![0.0; nx],
-            gm: Gmres::new(dim, k_max),
+            gm: Gmres::with_lanes(dim, k_max),
             last_residual_norm: f64::NAN,
             traj: if settings_ms {
                 vec![0.0; (k_max + 1) * 2 * n * nx]
@@ -499,9 +504,13 @@ impl<P: OcpProblem> Cgmres<P> {
 
     /// One C/GMRES step with a caller-supplied state rate `ẋ` for the `F_x ẋ` term.
     ///
-    /// With `x' = x + hẋ`, `t' = t + h`: `b = −ζF(U, x, t) − [F(U, x', t') − F(U, x, t)]/h`,
-    /// `F_U W ≈ [F(U + hW, x', t') − F(U, x', t')]/h`; GMRES (k_max iterations, initial guess the
-    /// previous U̇) solves `F_U U̇ = b`, then `U ← U + U̇ Δt`. Multiple shooting: the state and
+    /// With `x' = x + hẋ`, `t' = t + h`, GMRES (k_max iterations, warm start the previous U̇₀)
+    /// solves `F_U U̇ = b = −ζF − F_x ẋ − F_t`, then `U ← U + U̇ Δt`. Single shooting takes
+    /// `k_max + 2` residual sweeps: `F(U, x, t)`; the warm start's residual in one forward
+    /// difference, `r₀ = −ζF(U, x, t) − [F(U + hU̇₀, x', t') − F(U, x, t)]/h`; and the products
+    /// `F_U v ≈ [F(U + hv, x, t) − F(U, x, t)]/h`, based at `(U, x, t)`. Multiple shooting
+    /// (`k_max + 3`): `b = −ζF(U, x, t) − [F(U, x', t') − F(U, x, t)]/h`,
+    /// `F_U W ≈ [F(U + hW, x', t') − F(U, x', t')]/h`. Multiple shooting: the state and
     /// costate residuals are required to decay as `Ḟ^x = −ζF^x`, `Ḟ^λ = −ζF^λ`, which fixes
     /// `Ẋ`, `Λ̇` for any `U̇` by sweeps; the condensed system in U̇ is solved the same way.
     ///
@@ -581,6 +590,9 @@ impl<P: OcpProblem> Cgmres<P> {
             self.fl.iter_mut().for_each(|v| *v *= c);
         }
 
+        if !multiple {
+            return self.finish_single_shooting(start, deadline, t, x, residual_norm);
+        }
         let core = &mut self.core;
         let off = if multiple {
             Some((&self.fx[..], &self.fl[..]))
@@ -679,6 +691,18 @@ impl<P: OcpProblem> Cgmres<P> {
                 *l += (lw - *l) * k;
             }
         }
+        self.apply_step(start, t, residual_norm, out)
+    }
+
+    /// `U ← U + U̇ Δt` and the report (an error above the divergence threshold).
+    fn apply_step(
+        &mut self,
+        start: Instant,
+        t: f64,
+        residual_norm: f64,
+        out: GmresOutcome,
+    ) -> Result<UpdateReport, CgmresError> {
+        let dts = self.core.settings.sampling_period;
         for (u, &ud) in self.u.iter_mut().zip(&self.udot) {
             *u += ud * dts;
         }
@@ -698,6 +722,81 @@ impl<P: OcpProblem> Cgmres<P> {
             });
         }
         Ok(report)
+    }
+
+    /// Single shooting after `F(U, x, t)` is in `f0`: `k_max + 1` more sweeps (`k_max + 2` per
+    /// update). The right-hand side is taken relative to the warm start, from one sweep at
+    /// `(U + hU̇₀, x', t')`:
+    ///
+    /// `r₀ = b − F_U U̇₀ ≈ −ζF(U, x, t) − [F(U + hU̇₀, x', t') − F(U, x, t)]/h`,
+    ///
+    /// (with `F_U U̇₀` and the `F_x ẋ + F_t` term of `b` in one forward difference), and the
+    /// Krylov products `F_U v ≈ [F(U + hv, x, t) − F(U, x, t)]/h` are based at `(U, x, t)`,
+    /// whose F is already known. GMRES solves `F_U W = r₀` from `W = 0`; `U̇ = U̇₀ + W`. Against
+    /// basing the products at `(U, x', t')` this saves the sweep `F(U, x', t')`; the Jacobian
+    /// differs by `O(h)`, the order of the forward differences themselves.
+    fn finish_single_shooting(
+        &mut self,
+        start: Instant,
+        deadline: Option<Instant>,
+        t: f64,
+        x: &[f64],
+        residual_norm: f64,
+    ) -> Result<UpdateReport, CgmresError> {
+        let h = self.core.settings.fd_step;
+        let zeta = self.core.settings.zeta_value();
+        let tp = t + h;
+        for ((a, &b), &c) in self.u_pert.iter_mut().zip(&self.u).zip(&self.udot) {
+            *a = b + h * c;
+        }
+        self.core.sweep(
+            &self.u_pert,
+            &self.x0p,
+            tp,
+            None,
+            &mut self.xs_w,
+            &mut self.ls_w,
+            &mut self.f1,
+        );
+        let inv_h = 1.0 / h;
+        for ((b, &f0), &f1) in self.b.iter_mut().zip(&self.f0).zip(&self.f1) {
+            *b = -zeta * f0 - (f1 - f0) * inv_h;
+        }
+        let (core, u, u_pert, xs_w, ls_w, fw, f0) = (
+            &mut self.core,
+            &self.u,
+            &mut self.u_pert,
+            &mut self.xs_w,
+            &mut self.ls_w,
+            &mut self.fw,
+            &self.f0,
+        );
+        self.dw.iter_mut().for_each(|v| *v = 0.0);
+        let out = self.gm.solve(
+            |v, out| {
+                for ((a, &b), &c) in u_pert.iter_mut().zip(u).zip(v) {
+                    *a = b + h * c;
+                }
+                core.sweep(u_pert, x, t, None, xs_w, ls_w, fw);
+                for ((o, &a), &b) in out.iter_mut().zip(fw.iter()).zip(f0) {
+                    *o = (a - b) * inv_h;
+                }
+            },
+            &self.b,
+            &mut self.dw,
+            0.0,
+            deadline,
+        );
+        for (ud, &w) in self.udot.iter_mut().zip(&self.dw) {
+            *ud += w;
+        }
+        if !all_finite(&self.udot) {
+            self.udot.iter_mut().for_each(|v| *v = 0.0);
+            return Err(CgmresError::NonFiniteStep {
+                gmres_residual: out.residual,
+            });
+        }
+        self.apply_step(start, t, residual_norm, out)
     }
 
     /// Computes `F(U, x, t)` for the current U (single-shooting sweep; for multiple shooting the

@@ -32,6 +32,7 @@ struct DoubleIntegrator {
 }
 
 impl OcpProblem for DoubleIntegrator {
+    type StageRecord = ();
     fn state_dim(&self) -> usize {
         2
     }
@@ -370,6 +371,7 @@ struct Pendulum {
 }
 
 impl OcpProblem for Pendulum {
+    type StageRecord = ();
     fn state_dim(&self) -> usize {
         2
     }
@@ -655,6 +657,7 @@ fn global_machinery_accepts_constrained_problems() {
     #[derive(Clone, Copy)]
     struct Bounded(DoubleIntegrator);
     impl OcpProblem for Bounded {
+        type StageRecord = ();
         fn state_dim(&self) -> usize {
             2
         }

@@ -116,6 +116,7 @@ struct Faulty {
 }
 
 impl OcpProblem for Faulty {
+    type StageRecord = ();
     fn state_dim(&self) -> usize {
         self.nx
     }

@@ -24,6 +24,7 @@ struct DoubleWell {
 }
 
 impl OcpProblem for DoubleWell {
+    type StageRecord = ();
     fn state_dim(&self) -> usize {
         1
     }
@@ -154,6 +155,7 @@ fn trust_region_leaves_a_saddle_of_a_nonlinear_problem_from_nearby() {
     #[derive(Clone, Copy)]
     struct Pendulumish;
     impl OcpProblem for Pendulumish {
+        type StageRecord = ();
         fn state_dim(&self) -> usize {
             1
         }
@@ -347,6 +349,7 @@ fn growing_horizon_is_restored_and_zero_horizon_is_refused() {
 struct Overflowing;
 
 impl OcpProblem for Overflowing {
+    type StageRecord = ();
     fn state_dim(&self) -> usize {
         1
     }

@@ -24,6 +24,7 @@ fn quad<S: Real, const N: usize>(m: &[[f64; N]; N], v: &[S]) -> S {
 }
 
 impl OcpProblem for Lq {
+    type StageRecord = ();
     fn state_dim(&self) -> usize {
         3
     }

@@ -20,6 +20,7 @@ struct Constrained<P> {
 }
 
 impl<P: OcpProblem> OcpProblem for Constrained<P> {
+    type StageRecord = ();
     fn state_dim(&self) -> usize {
         4
     }

@@ -189,6 +189,86 @@ fn bench_closed_loop(c: &mut Criterion) {
             })
         })
     });
+    // Issue #15's settings: the paper OCP replaying paper-sim's closed loop at k_max = 10 and 5
+    // (T = 0.02 s, N = 20) and k_max = 5 at T = 1 s, N = 100, single and multiple shooting.
+    for (horizon, steps, k_max, shooting) in [
+        (0.02, 20, 5, Shooting::Single),
+        (1.0, 100, 5, Shooting::Single),
+        (0.02, 20, 10, Shooting::Multiple),
+        (0.02, 20, 5, Shooting::Multiple),
+        (1.0, 100, 5, Shooting::Multiple),
+    ] {
+        let name = format!(
+            "paper_T{horizon}_N{steps}_kmax{k_max}_{}_replay_per_update",
+            if shooting == Shooting::Single {
+                "ss"
+            } else {
+                "ms"
+            }
+        );
+        let s = Settings {
+            shooting,
+            ..settings(horizon, steps, 1e-3, k_max, None)
+        };
+        g.bench_function(name, |b| {
+            b.iter_custom(|iters| {
+                replay(iters, &states, 1e-3, || {
+                    let solver = converged(
+                        paper_model(&setup),
+                        Settings {
+                            shooting: Shooting::Single,
+                            ..s.clone()
+                        },
+                        &states[0],
+                    );
+                    // The converged U with multiple shooting's states and costates from it.
+                    let mut ms = Cgmres::new(paper_model(&setup), s.clone()).expect("valid");
+                    ms.set_solution_at(solver.solution(), 0.0, &states[0])
+                        .expect("solution");
+                    if shooting == Shooting::Single {
+                        solver
+                    } else {
+                        ms
+                    }
+                })
+            })
+        });
+    }
+    g.finish();
+}
+
+/// One stage of the paper OCP's model work as a residual sweep does it, `step_recorded` then
+/// `stage_gradient_recorded` with that record, at the converged solution's first stage.
+fn bench_stage(c: &mut Criterion) {
+    let (setup, x) = paper();
+    let solver = converged(paper_model(&setup), settings(0.02, 20, 1e-3, 10, None), &x);
+    let p = solver.problem().clone();
+    let u = solver.stage_input(0).expect("stage 0").to_vec();
+    let dt = 0.02 / 20.0;
+    let mut xn = vec![0.0; x.len()];
+    p.step(0.0, &x, &u, dt, &mut xn);
+    let lam = xn.clone();
+    let (mut gx, mut gu) = (vec![0.0; x.len()], vec![0.0; u.len()]);
+    let mut record =
+        <VisualServoModel<pvfc::robot::Planar2, 2> as OcpProblem>::StageRecord::default();
+    let mut g = c.benchmark_group("rhc_stage");
+    g.measurement_time(Duration::from_secs(3)).sample_size(30);
+    g.bench_function("paper_step_plus_stage_gradient", |b| {
+        b.iter(|| {
+            p.step_recorded(0.0, black_box(&x), black_box(&u), dt, &mut xn, &mut record);
+            black_box(p.stage_gradient_recorded(
+                0.0,
+                &x,
+                &u,
+                dt,
+                black_box(&lam),
+                &mut gx,
+                &mut gu,
+                &record,
+            ));
+            black_box(&xn);
+        })
+    });
     g.finish();
 }
 
@@ -385,11 +465,87 @@ fn bench_limits(c: &mut Criterion) {
     g.finish();
 }
 
+/// Records the solver states, configurations and `g(q)` of a closed-loop run and the solution
+/// after the first update (the input to a replay through the controller's own solver).
+struct ArmRecorder {
+    inner: RhcController,
+    arm: Arm,
+    states: Vec<Vec<f64>>,
+    q: Vec<(Vec<f64>, Vec<f64>)>,
+    first: Option<Vec<f64>>,
+}
+
+impl Controller for ArmRecorder {
+    fn name(&self) -> &str {
+        "recorder"
+    }
+    fn update(&mut self, state: &VisualLoopState) -> Result<Command, pvfc::Error> {
+        self.states.push(self.inner.solver_state(state)?);
+        let g = self.arm.gravity_torque(&state.q);
+        self.q.push((
+            state.q.iter().copied().collect(),
+            g.iter().copied().collect(),
+        ));
+        let c = self.inner.update(state);
+        if self.first.is_none() {
+            self.first = Some(self.inner.solver().solution().to_vec());
+        }
+        c
+    }
+}
+
+/// `puma-3d` and `ur5-3d` as shipped (joint ranges in the OCP) at k_max = 5: the whole 4 s closed
+/// loop replayed through the controller's solver (issue #15's 6-joint target).
+fn bench_arms_kmax5(c: &mut Criterion) {
+    let mut g = c.benchmark_group("rhc_arms_kmax5");
+    g.measurement_time(Duration::from_secs(6)).sample_size(10);
+    for name in ["puma-3d", "ur5-3d"] {
+        let mut sc = Scenario::load(name).expect("embedded scenario");
+        sc.rhc.kmax = 5;
+        let setup = sc.build().expect("valid");
+        let mut rec = ArmRecorder {
+            inner: setup.rhc_controller().expect("valid"),
+            arm: setup.world.arm.clone(),
+            states: Vec::new(),
+            q: Vec::new(),
+            first: None,
+        };
+        pvfc::simulate(&setup.world, &setup.sim, &mut rec).expect("runs");
+        let (states, qs, first) = (rec.states, rec.q, rec.first.expect("an update"));
+        let period = setup.sim.timing.control_period;
+        g.bench_function(format!("{name}_kmax5_4s_replay_per_update"), |b| {
+            b.iter_custom(|iters| {
+                let mut total = Duration::ZERO;
+                let mut done = 0u64;
+                while done < iters {
+                    let mut ctl = setup.rhc_controller().expect("valid");
+                    let solver = ctl.solver_mut();
+                    solver.set_solution(&first).expect("solution");
+                    for (k, (x, (q, gq))) in states.iter().zip(&qs).enumerate().skip(1) {
+                        if done == iters {
+                            break;
+                        }
+                        solver.set_operating_point(q, gq);
+                        let start = std::time::Instant::now();
+                        let _ = black_box(solver.update(k as f64 * period, black_box(x)));
+                        total += start.elapsed();
+                        done += 1;
+                    }
+                }
+                total
+            })
+        });
+    }
+    g.finish();
+}
+
 criterion_group!(
     benches,
     bench,
     bench_closed_loop,
+    bench_stage,
     bench_chains,
+    bench_arms_kmax5,
     bench_limits
 );
 criterion_main!(benches);

@@ -22,6 +22,8 @@ struct FastAgainstReference<P> {
 }
 
 impl<P: OcpProblem> OcpProblem for FastAgainstReference<P> {
+    /// The fast model's record, so that `check_derivatives` also compares its recorded path.
+    type StageRecord = P::StageRecord;
     fn state_dim(&self) -> usize {
         self.reference.state_dim()
     }
@@ -54,6 +56,33 @@ impl<P: OcpProblem> OcpProblem for FastAgainstReference<P> {
     }
     fn terminal_gradient(&self, t: f64, x: &[f64], g: &mut [f64]) -> bool {
         self.fast.terminal_gradient(t, x, g)
+    }
+    /// The reference's step, the fast model's record of the same stage.
+    fn step_recorded(
+        &self,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        dt: f64,
+        xn: &mut [f64],
+        record: &mut P::StageRecord,
+    ) {
+        self.fast.step_recorded(t, x, u, dt, xn, record);
+        self.reference.step(t, x, u, dt, xn)
+    }
+    fn stage_gradient_recorded(
+        &self,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        dt: f64,
+        lam: &[f64],
+        gx: &mut [f64],
+        gu: &mut [f64],
+        record: &P::StageRecord,
+    ) -> bool {
+        self.fast
+            .stage_gradient_recorded(t, x, u, dt, lam, gx, gu, record)
     }
 }
 

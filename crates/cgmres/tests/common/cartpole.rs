@@ -26,6 +26,7 @@ pub struct CartPole;
 pub struct FreeCartPole;
 
 impl OcpProblem for FreeCartPole {
+    type StageRecord = ();
     fn state_dim(&self) -> usize {
         4
     }
@@ -85,6 +86,7 @@ fn bounds() -> Vec<InputBound> {
 }
 
 impl OcpProblem for CartPole {
+    type StageRecord = ();
     fn state_dim(&self) -> usize {
         4
     }
@@ -106,6 +108,7 @@ impl OcpProblem for CartPole {
 }
 
 impl OcpProblem for CartPoleHand {
+    type StageRecord = ();
     fn state_dim(&self) -> usize {
         4
     }

@@ -20,6 +20,7 @@ pub struct Nonlinear {
 }
 
 impl OcpProblem for Nonlinear {
+    type StageRecord = ();
     fn state_dim(&self) -> usize {
         3
     }

@@ -48,7 +48,7 @@ pub enum Derivatives {
 }
 
 /// What the controller needs of an OCP model beyond [`OcpProblem`].
-pub trait VisualServoProblem: OcpProblem + Send {
+pub trait VisualServoProblem: OcpProblem<StageRecord: Send> + Send {
     /// The state and input layout.
     fn layout(&self) -> Layout;
     /// The cost weights.

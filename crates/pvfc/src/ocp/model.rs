@@ -43,6 +43,7 @@ pub struct VisualServoModel<A, const N: usize> {
 
 /// A factorised symmetric positive definite N × N matrix: an explicit inverse for N ≤ 2 (cheaper
 /// than a factorisation), a Cholesky factor above.
+#[derive(Clone, Debug)]
 enum Spd<S: Real, const N: usize> {
     Inverse(SMatrix<S, N, N>),
     Cholesky(Cholesky<S, Const<N>>),
@@ -81,10 +82,13 @@ impl<S: Real, const N: usize> Spd<S, N> {
 }
 
 /// `J_b†` applied to `a`: `d = J_b† a`, with what its reverse sweep needs.
+#[derive(Clone, Debug)]
 enum Pinv<S: Real, const N: usize> {
-    /// N ≤ 6 (full column rank): `d = G⁻¹ y`, `y = J_bᵀ a`, `G = J_bᵀJ_b`, the least-squares
-    /// joint velocity (exact for N = 6).
+    /// N < 6 (full column rank): `d = G⁻¹ y`, `y = J_bᵀ a`, `G = J_bᵀJ_b`, the least-squares
+    /// joint velocity.
     Left(Spd<S, N>),
+    /// N = 6 (square, regular): `d = J_b⁻¹ a`, by the LU factors of `J_b`.
+    Square(SquareLu<S, N>),
     /// N > 6 (full row rank): `d = J_bᵀ y`, `y = H⁻¹ a`, `H = J_bJ_bᵀ`, the minimum-norm joint
     /// velocity that realises `a`. The Cholesky factor of H (6 × 6) is kept in the top-left block
     /// of an N × N matrix and `y` in the first six entries of an N-vector, so that this variant
@@ -96,11 +100,113 @@ enum Pinv<S: Real, const N: usize> {
     },
 }
 
+/// LU factors with partial pivoting of a square `J_b` (N = 6): `P J_b = L U`, `L` unit lower
+/// and `U` upper triangular in one N × N matrix (no larger than the other variants of
+/// [`Pinv`], which are copied with every stage's forward quantities), `perm[k]` the row of
+/// `J_b` in row k.
+#[derive(Clone, Debug)]
+struct SquareLu<S: Real, const N: usize> {
+    lu: SMatrix<S, N, N>,
+    perm: [u8; 6],
+}
+
+impl<S: Real, const N: usize> SquareLu<S, N> {
+    /// `None` where a pivot is below 1e-12 of the largest entry (J_b singular). Needs N = 6.
+    #[inline(always)]
+    fn factor(jb: &SMatrix<S, 6, N>) -> Option<Self> {
+        debug_assert_eq!(N, 6);
+        let mut lu = SMatrix::<S, N, N>::from_fn(|i, j| jb[(i, j)]);
+        let mut perm = [0u8, 1, 2, 3, 4, 5];
+        let scale = jb.iter().fold(0.0f64, |m, v| m.max(re(*v).abs()));
+        for k in 0..N {
+            let mut p = k;
+            for i in k + 1..N {
+                if re(lu[(i, k)]).abs() > re(lu[(p, k)]).abs() {
+                    p = i;
+                }
+            }
+            let pivot = re(lu[(p, k)]).abs();
+            if pivot.is_nan() || pivot <= 1e-12 * scale {
+                return None;
+            }
+            if p != k {
+                lu.swap_rows(p, k);
+                perm.swap(p, k);
+            }
+            let inv = S::one() / lu[(k, k)];
+            for i in k + 1..N {
+                let l = lu[(i, k)] * inv;
+                lu[(i, k)] = l;
+                for j in k + 1..N {
+                    let ukj = lu[(k, j)];
+                    lu[(i, j)] -= l * ukj;
+                }
+            }
+        }
+        Some(Self { lu, perm })
+    }
+
+    /// `J_b⁻¹ a`.
+    #[inline(always)]
+    fn solve(&self, a: &Vector6<S>) -> SVector<S, N> {
+        let lu = &self.lu;
+        let mut d = SVector::<S, N>::zeros();
+        for i in 0..N {
+            let mut s = a[self.perm[i] as usize];
+            for j in 0..i {
+                s -= lu[(i, j)] * d[j];
+            }
+            d[i] = s;
+        }
+        for i in (0..N).rev() {
+            let mut s = d[i];
+            for j in i + 1..N {
+                s -= lu[(i, j)] * d[j];
+            }
+            d[i] = s / lu[(i, i)];
+        }
+        d
+    }
+}
+
+impl<const N: usize> SquareLu<f64, N> {
+    /// `J_b⁻ᵀ b`: `Uᵀ z = b`, `Lᵀ w = z`, then undo the row permutation.
+    #[inline(always)]
+    fn solve_transpose(&self, b: &SVector<f64, N>) -> Vector6<f64> {
+        let lu = &self.lu;
+        let mut z = *b;
+        for i in 0..N {
+            let mut s = z[i];
+            for j in 0..i {
+                s -= lu[(j, i)] * z[j];
+            }
+            z[i] = s / lu[(i, i)];
+        }
+        for i in (0..N).rev() {
+            let mut s = z[i];
+            for j in i + 1..N {
+                s -= lu[(j, i)] * z[j];
+            }
+            z[i] = s;
+        }
+        let mut out = Vector6::zeros();
+        for (k, &r) in self.perm.iter().enumerate().take(N) {
+            out[r as usize] = z[k];
+        }
+        out
+    }
+}
+
 impl<S: Real, const N: usize> Pinv<S, N> {
     /// `(J_b† a, the factor)`; `None` where `J_b` loses rank.
     #[inline(always)]
     fn apply(jb: &SMatrix<S, 6, N>, a: &Vector6<S>) -> Option<(SVector<S, N>, Self)> {
-        if N <= 6 {
+        if N == 6 {
+            // Square: J_b† = J_b⁻¹, by one LU of J_b instead of J_bᵀJ_b and its Cholesky.
+            let lu = SquareLu::factor(jb)?;
+            let d = lu.solve(a);
+            Some((d, Self::Square(lu)))
+        } else if N < 6 {
             let g = Spd::factor(jb.transpose() * jb)?;
             let d = g.solve(&(jb.transpose() * a));
             Some((d, Self::Left(g)))
@@ -138,6 +244,11 @@ impl<const N: usize> Pinv<f64, N> {
                 let b_g = -(b_y * d.transpose());
                 (jb * (b_g + b_g.transpose()) + a * b_y.transpose(), jb * b_y)
             }
+            // b_a = J_b⁻ᵀ b_d, b_J = −b_a dᵀ.
+            Self::Square(lu) => {
+                let b_a = lu.solve_transpose(b_d);
+                (-(b_a * d.transpose()), b_a)
+            }
             // b_y = J_b b_d, b_J = y b_dᵀ; b_a = H⁻¹ b_y, b_H = −b_a yᵀ ⇒ b_J += (b_H + b_Hᵀ) J_b.
             Self::Right { l, y } => {
                 let y = Vector6::from_fn(|i, _| y[i]);
@@ -152,6 +263,7 @@ impl<const N: usize> Pinv<f64, N> {
 }
 
 /// The forward quantities of one stage, kept for its reverse sweep.
+#[derive(Clone, Debug)]
 struct Forward<A: FixedArm<N>, S: Real, const N: usize> {
     x: State<S, N>,
     u: Input<S, N>,
@@ -167,6 +279,24 @@ struct Forward<A: FixedArm<N>, S: Real, const N: usize> {
     beta_ec: Vector6<S>,
     dxi: SVector<S, N>,
     w: Vector6<S>,
+}
+
+/// What the forward sweep keeps of one stage for the backward sweep
+/// ([`OcpProblem::StageRecord`]): the prediction model's forward quantities and, with torque
+/// limits, the predicted torque with the tape of its `C(q, q̇) d` pass.
+#[derive(Clone, Debug)]
+pub struct StageRecord<A: FixedArm<N>, const N: usize> {
+    forward: Option<Forward<A, f64, N>>,
+    torque: Option<(SVector<f64, N>, A::Tape<f64>)>,
+}
+
+impl<A: FixedArm<N>, const N: usize> Default for StageRecord<A, N> {
+    fn default() -> Self {
+        Self {
+            forward: None,
+            torque: None,
+        }
+    }
 }
 
 impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
@@ -210,16 +340,60 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
 
     /// The predicted torque of the torque law (16) at a stage (module [`super::limits`]):
     /// `τ = J_bᵀβ + u_ξ + M(q) (d − q̇_d⁻)/Δτ + C(q, q̇) d + g`.
+    /// With the tape of the `C(q, q̇) d` pass (for the reverse pass).
     fn predicted_torque<S: Real>(
         &self,
         f: &Forward<A, S, N>,
         x: &[S],
         lim: &OcpLimits,
-    ) -> SVector<S, N> {
+    ) -> (SVector<S, N>, A::Tape<S>) {
         let a_d = (f.d - Self::previous_reference(x)) * c::<S>(1.0 / lim.step);
-        let (c_d, _) = self.arm.coriolis_pass(&f.kin, &f.dq, &f.d);
+        let (c_d, tape) = self.arm.coriolis_pass(&f.kin, &f.dq, &f.d);
         let g = SVector::<S, N>::from_iterator(lim.gravity.iter().map(|v| c::<S>(*v)));
-        f.jb.transpose() * f.beta_ec + f.u.u_xi + self.arm.inertia(&f.kin) * a_d + c_d + g
+        (
+            f.jb.transpose() * f.beta_ec + f.u.u_xi + self.arm.inertia(&f.kin) * a_d + c_d + g,
+            tape,
+        )
+    }
+
+    /// The step Φ from a stage's forward quantities (model §8.3): Euler on q, ξ and p,
+    /// rotations on the group.
+    #[inline(always)]
+    fn step_from<S: Real>(&self, f: &Forward<A, S, N>, x: &[S], dt: S, xn: &mut [S]) {
+        for i in 0..N {
+            xn[i] = x[i] + f.dq[i] * dt;
+            xn[N + i] = x[N + i] + f.dxi[i] * dt;
+        }
+        write_pose_steps(
+            &self.v_wo,
+            Self::pose_motions(f),
+            dt,
+            State::<S, N>::poses_mut(xn),
+        );
+        if self.limits.is_some() {
+            xn[Self::DELAY..Self::DELAY + N].copy_from_slice(f.d.as_slice());
+        }
+    }
+
+    /// The constraint values (model §12) from a stage's forward quantities and, with torque
+    /// limits, the predicted torque.
+    fn constraints_from<S: Real>(
+        f: &Forward<A, S, N>,
+        x: &[S],
+        lim: &OcpLimits,
+        tau: &SVector<S, N>,
+        out: &mut [S],
+    ) {
+        let d_prev = Self::previous_reference(x);
+        for (o, con) in out.iter_mut().zip(&lim.constraints) {
+            let v = match con.quantity {
+                Quantity::Torque => tau[con.joint],
+                Quantity::Velocity => f.dq[con.joint],
+                Quantity::StartVelocity => f.x.xi[con.joint] + d_prev[con.joint],
+                Quantity::Position => f.x.q[con.joint],
+            };
+            *o = v * c::<S>(con.k) - c::<S>(con.offset);
+        }
     }
 
     /// The arm.
@@ -288,120 +462,21 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         })
     }
 
-    /// The pose part `[(p_ec, Q_ec, w_v, w_ω), (p_ee, Q_ee, u_e,v, u_e,ω)]` of a stage.
-    fn pose_motions<S: Real>(f: &Forward<A, S, N>) -> [PoseMotion<'_, S>; 2] {
-        let w_v = Vector3::new(f.w[0], f.w[1], f.w[2]);
-        let w_w = Vector3::new(f.w[3], f.w[4], f.w[5]);
-        [
-            (&f.x.p_ec, &f.x.quat_ec, w_v, w_w),
-            (&f.x.p_ee, &f.x.quat_ee, f.u.u_e_v, f.u.u_e_w),
-        ]
-    }
-}
-
-fn write_nan<S: Real>(out: &mut [S]) {
-    out.iter_mut().for_each(|o| *o = c::<S>(f64::NAN));
-}
-
-impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
-    fn state_dim(&self) -> usize {
-        if self.limits.is_some() {
-            3 * N + 14
-        } else {
-            2 * N + 14
-        }
-    }
-
-    fn input_dim(&self) -> usize {
-        N + 12
-    }
-
-    fn dynamics<S: Real>(&self, _t: S, x: &[S], u: &[S], dx: &mut [S]) {
-        let Some(f) = self.forward(x, u) else {
-            return write_nan(dx);
-        };
-        dx[..N].copy_from_slice(f.dq.as_slice());
-        dx[N..2 * N].copy_from_slice(f.dxi.as_slice());
-        write_pose_rates(
-            &self.v_wo,
-            Self::pose_motions(&f),
-            State::<S, N>::poses_mut(dx),
-        );
-        if let Some(lim) = &self.limits {
-            // q̇_d⁻ follows d one step behind: its rate is the backward difference.
-            let k = c::<S>(1.0 / lim.step);
-            for i in 0..N {
-                dx[Self::DELAY + i] = (f.d[i] - x[Self::DELAY + i]) * k;
-            }
-        }
-    }
-
-    /// Model §8.3: Euler on q, ξ and p; rotations on the group (spatial form, module `pose`).
-    fn step<S: Real>(&self, _t: S, x: &[S], u: &[S], dt: S, xn: &mut [S]) {
-        let Some(f) = self.forward(x, u) else {
-            return write_nan(xn);
-        };
-        for i in 0..N {
-            xn[i] = x[i] + f.dq[i] * dt;
-            xn[N + i] = x[N + i] + f.dxi[i] * dt;
-        }
-        write_pose_steps(
-            &self.v_wo,
-            Self::pose_motions(&f),
-            dt,
-            State::<S, N>::poses_mut(xn),
-        );
-        if self.limits.is_some() {
-            xn[Self::DELAY..Self::DELAY + N].copy_from_slice(f.d.as_slice());
-        }
-    }
-
-    /// Eq. (23): `l = q_ξ‖ξ‖² + q_pc‖p_ec‖² + q_Rc φ(R_ec) + q_pe‖p_ee‖² + q_Re φ(R_ee) + uᵀRu`.
-    fn stage_cost<S: Real>(&self, _t: S, x: &[S], u: &[S]) -> S {
-        let w = &self.weights;
-        let s = State::<S, N>::read(x);
-        let mut l = s.xi.iter().fold(S::zero(), |a, v| a + *v * *v) * c::<S>(w.q_xi)
-            + s.p_ec.norm_squared() * c::<S>(w.q_pc)
-            + quat::phi(&s.quat_ec) * c::<S>(w.q_rc)
-            + s.p_ee.norm_squared() * c::<S>(w.q_pe)
-            + quat::phi(&s.quat_ee) * c::<S>(w.q_re);
-        for (ui, ri) in u.iter().zip(&w.r) {
-            l += *ui * *ui * c::<S>(*ri);
-        }
-        l
-    }
-
-    /// Eq. (24): `F = ρ V`, `V = ½ ξᵀ M(q) ξ + E(g_ec) + E(g_ee)` (19).
-    fn terminal_cost<S: Real>(&self, _t: S, x: &[S]) -> S {
-        let s = State::<S, N>::read(x);
-        let half = c::<S>(0.5);
-        let kin = self.arm.kinematics(&s.q);
-        let v = self.arm.kinetic(&kin, &s.xi)
-            + s.p_ec.norm_squared() * half
-            + quat::phi(&s.quat_ec)
-            + s.p_ee.norm_squared() * half
-            + quat::phi(&s.quat_ee);
-        v * c::<S>(self.weights.rho)
-    }
-
-    /// Hand-written `∂s/∂x` and `(∂s/∂u)/Δτ` of `s = λ⁺ᵀΦ(x, u) + l(x, u)Δτ` (module docs).
-    /// `false` at Δτ = 0 or a singular point (the solver then uses AD).
-    fn stage_gradient(
+    /// The reverse pass of a stage (module docs): `∂s/∂x` and `(∂s/∂u)/Δτ` of
+    /// `s = λ⁺ᵀΦ(x, u) + l(x, u)Δτ` from its forward quantities `f` and the tape of its
+    /// `C(q, q̇)ξ` pass (used as scratch).
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn gradient_from(
         &self,
-        _t: f64,
-        x: &[f64],
+        f: &Forward<A, f64, N>,
+        tape: &mut A::Tape<f64>,
         u: &[f64],
         dt: f64,
         lam: &[f64],
         gx: &mut [f64],
         gu: &mut [f64],
-    ) -> bool {
-        if dt <= 0.0 {
-            return false;
-        }
-        let Some(mut f) = self.forward(x, u) else {
-            return false;
-        };
+    ) {
         let wt = &self.weights;
         let l = State::<f64, N>::read(lam);
         let w_w = Vector3::new(f.w[3], f.w[4], f.w[5]);
@@ -441,7 +516,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let b_r = f.m.solve(&(l.xi * dt));
         let (sq, sv, sw) = self
             .arm
-            .dynamics_vjp(&f.kin, &mut f.tape, &f.dq, &f.x.xi, &f.dxi, &b_r);
+            .dynamics_vjp(&f.kin, tape, &f.dq, &f.x.xi, &f.dxi, &b_r);
         let mut b_q = -sq;
         b_dq -= sv;
         b_xi -= sw;
@@ -499,6 +574,195 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         for ((g, &ui), &ri) in gu.iter_mut().zip(u).zip(&wt.r) {
             *g = *g * inv_dt + 2.0 * ri * ui;
         }
+    }
+
+    /// The pose part `[(p_ec, Q_ec, w_v, w_ω), (p_ee, Q_ee, u_e,v, u_e,ω)]` of a stage.
+    fn pose_motions<S: Real>(f: &Forward<A, S, N>) -> [PoseMotion<'_, S>; 2] {
+        let w_v = Vector3::new(f.w[0], f.w[1], f.w[2]);
+        let w_w = Vector3::new(f.w[3], f.w[4], f.w[5]);
+        [
+            (&f.x.p_ec, &f.x.quat_ec, w_v, w_w),
+            (&f.x.p_ee, &f.x.quat_ee, f.u.u_e_v, f.u.u_e_w),
+        ]
+    }
+}
+
+fn write_nan<S: Real>(out: &mut [S]) {
+    out.iter_mut().for_each(|o| *o = c::<S>(f64::NAN));
+}
+
+impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
+    fn state_dim(&self) -> usize {
+        if self.limits.is_some() {
+            3 * N + 14
+        } else {
+            2 * N + 14
+        }
+    }
+
+    fn input_dim(&self) -> usize {
+        N + 12
+    }
+
+    fn dynamics<S: Real>(&self, _t: S, x: &[S], u: &[S], dx: &mut [S]) {
+        let Some(f) = self.forward(x, u) else {
+            return write_nan(dx);
+        };
+        dx[..N].copy_from_slice(f.dq.as_slice());
+        dx[N..2 * N].copy_from_slice(f.dxi.as_slice());
+        write_pose_rates(
+            &self.v_wo,
+            Self::pose_motions(&f),
+            State::<S, N>::poses_mut(dx),
+        );
+        if let Some(lim) = &self.limits {
+            // q̇_d⁻ follows d one step behind: its rate is the backward difference.
+            let k = c::<S>(1.0 / lim.step);
+            for i in 0..N {
+                dx[Self::DELAY + i] = (f.d[i] - x[Self::DELAY + i]) * k;
+            }
+        }
+    }
+
+    /// Model §8.3: Euler on q, ξ and p; rotations on the group (spatial form, module `pose`).
+    fn step<S: Real>(&self, _t: S, x: &[S], u: &[S], dt: S, xn: &mut [S]) {
+        let Some(f) = self.forward(x, u) else {
+            return write_nan(xn);
+        };
+        self.step_from(&f, x, dt, xn);
+    }
+
+    type StageRecord = StageRecord<A, N>;
+
+    /// [`OcpProblem::step`], keeping the forward quantities (and the predicted torque of the
+    /// limits) for the stage's gradient and constraints.
+    fn step_recorded(
+        &self,
+        _t: f64,
+        x: &[f64],
+        u: &[f64],
+        dt: f64,
+        xn: &mut [f64],
+        record: &mut StageRecord<A, N>,
+    ) {
+        record.forward = self.forward(x, u);
+        record.torque = None;
+        let Some(f) = &record.forward else {
+            return write_nan(xn);
+        };
+        self.step_from(f, x, dt, xn);
+        if let Some(lim) = self.limits.as_ref().filter(|l| l.has_torque) {
+            record.torque = Some(self.predicted_torque(f, x, lim));
+        }
+    }
+
+    fn stage_gradient_recorded(
+        &self,
+        _t: f64,
+        _x: &[f64],
+        u: &[f64],
+        dt: f64,
+        lam: &[f64],
+        gx: &mut [f64],
+        gu: &mut [f64],
+        record: &StageRecord<A, N>,
+    ) -> bool {
+        if dt <= 0.0 {
+            return false;
+        }
+        let Some(f) = &record.forward else {
+            return false;
+        };
+        let mut tape = f.tape.clone();
+        self.gradient_from(f, &mut tape, u, dt, lam, gx, gu);
+        true
+    }
+
+    fn constraints_recorded(
+        &self,
+        _t: f64,
+        x: &[f64],
+        _u: &[f64],
+        out: &mut [f64],
+        record: &StageRecord<A, N>,
+    ) {
+        let Some(lim) = &self.limits else { return };
+        let Some(f) = &record.forward else {
+            return write_nan(out);
+        };
+        let tau = record.torque.as_ref().map_or_else(SVector::zeros, |t| t.0);
+        Self::constraints_from(f, x, lim, &tau, out);
+    }
+
+    fn constraint_vjp_recorded(
+        &self,
+        _t: f64,
+        x: &[f64],
+        _u: &[f64],
+        w: &[f64],
+        gx: &mut [f64],
+        gu: &mut [f64],
+        record: &StageRecord<A, N>,
+    ) -> bool {
+        let Some(lim) = &self.limits else {
+            return true;
+        };
+        let Some(f) = &record.forward else {
+            return false;
+        };
+        let mut tape = record.torque.as_ref().map(|t| t.1.clone());
+        self.constraint_vjp_from(f, tape.as_mut(), x, lim, w, gx, gu);
+        true
+    }
+
+    /// Eq. (23): `l = q_ξ‖ξ‖² + q_pc‖p_ec‖² + q_Rc φ(R_ec) + q_pe‖p_ee‖² + q_Re φ(R_ee) + uᵀRu`.
+    fn stage_cost<S: Real>(&self, _t: S, x: &[S], u: &[S]) -> S {
+        let w = &self.weights;
+        let s = State::<S, N>::read(x);
+        let mut l = s.xi.iter().fold(S::zero(), |a, v| a + *v * *v) * c::<S>(w.q_xi)
+            + s.p_ec.norm_squared() * c::<S>(w.q_pc)
+            + quat::phi(&s.quat_ec) * c::<S>(w.q_rc)
+            + s.p_ee.norm_squared() * c::<S>(w.q_pe)
+            + quat::phi(&s.quat_ee) * c::<S>(w.q_re);
+        for (ui, ri) in u.iter().zip(&w.r) {
+            l += *ui * *ui * c::<S>(*ri);
+        }
+        l
+    }
+
+    /// Eq. (24): `F = ρ V`, `V = ½ ξᵀ M(q) ξ + E(g_ec) + E(g_ee)` (19).
+    fn terminal_cost<S: Real>(&self, _t: S, x: &[S]) -> S {
+        let s = State::<S, N>::read(x);
+        let half = c::<S>(0.5);
+        let kin = self.arm.kinematics(&s.q);
+        let v = self.arm.kinetic(&kin, &s.xi)
+            + s.p_ec.norm_squared() * half
+            + quat::phi(&s.quat_ec)
+            + s.p_ee.norm_squared() * half
+            + quat::phi(&s.quat_ee);
+        v * c::<S>(self.weights.rho)
+    }
+
+    /// Hand-written `∂s/∂x` and `(∂s/∂u)/Δτ` of `s = λ⁺ᵀΦ(x, u) + l(x, u)Δτ` (module docs).
+    /// `false` at Δτ = 0 or a singular point (the solver then uses AD).
+    fn stage_gradient(
+        &self,
+        _t: f64,
+        x: &[f64],
+        u: &[f64],
+        dt: f64,
+        lam: &[f64],
+        gx: &mut [f64],
+        gu: &mut [f64],
+    ) -> bool {
+        if dt <= 0.0 {
+            return false;
+        }
+        let Some(f) = self.forward(x, u) else {
+            return false;
+        };
+        let mut tape = f.tape.clone();
+        self.gradient_from(&f, &mut tape, u, dt, lam, gx, gu);
         true
     }
 
@@ -553,20 +817,11 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
             return write_nan(out);
         };
         let tau = if lim.has_torque {
-            self.predicted_torque(&f, x, lim)
+            self.predicted_torque(&f, x, lim).0
         } else {
             SVector::zeros()
         };
-        let d_prev = Self::previous_reference(x);
-        for (o, con) in out.iter_mut().zip(&lim.constraints) {
-            let v = match con.quantity {
-                Quantity::Torque => tau[con.joint],
-                Quantity::Velocity => f.dq[con.joint],
-                Quantity::StartVelocity => f.x.xi[con.joint] + d_prev[con.joint],
-                Quantity::Position => f.x.q[con.joint],
-            };
-            *o = v * c::<S>(con.k) - c::<S>(con.offset);
-        }
+        Self::constraints_from(&f, x, lim, &tau, out);
     }
 
     /// Hand-written `Σ_j w_j ∇c_j`, added to `gx`, `gu`: the torque's reverse pass (module
@@ -586,6 +841,30 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let Some(f) = self.forward(x, u) else {
             return false;
         };
+        let mut tape = lim
+            .has_torque
+            .then(|| self.arm.coriolis_pass(&f.kin, &f.dq, &f.d).1);
+        self.constraint_vjp_from(&f, tape.as_mut(), x, lim, w, gx, gu);
+        true
+    }
+}
+
+impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
+    /// Hand-written `Σ_j w_j ∇c_j` from a stage's forward quantities, added to `gx`, `gu`: the
+    /// torque's reverse pass (`tape`: that of the torque's `C(q, q̇) d` pass, required with
+    /// torque limits, used as scratch), then `q̇ = ξ + d` and `d = J_b† a` as in the stage
+    /// gradient.
+    #[allow(clippy::too_many_arguments)]
+    fn constraint_vjp_from(
+        &self,
+        f: &Forward<A, f64, N>,
+        tape: Option<&mut A::Tape<f64>>,
+        x: &[f64],
+        lim: &OcpLimits,
+        w: &[f64],
+        gx: &mut [f64],
+        gu: &mut [f64],
+    ) {
         let mut b_tau = SVector::<f64, N>::zeros();
         let mut b_dq = SVector::<f64, N>::zeros();
         let mut b_q = SVector::<f64, N>::zeros();
@@ -611,10 +890,10 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         if lim.has_torque {
             // τ = J_bᵀβ + u_ξ + M a_d + C(q, q̇) d + g, a_d = (d − q̇_d⁻)/Δτ.
             let a_d = (f.d - Self::previous_reference(x)) / lim.step;
-            let (_, mut tape) = self.arm.coriolis_pass(&f.kin, &f.dq, &f.d);
+            let tape = tape.expect("the torque pass's tape with torque limits");
             let (sq, sv, sw) = self
                 .arm
-                .dynamics_vjp(&f.kin, &mut tape, &f.dq, &f.d, &a_d, &b_tau);
+                .dynamics_vjp(&f.kin, tape, &f.dq, &f.d, &a_d, &b_tau);
             b_q += sq;
             b_dq += sv;
             b_d += sw;
@@ -659,6 +938,5 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         for (g, b) in gu[l.u_c()].iter_mut().zip(b_uc.iter()) {
             *g += b;
         }
-        true
     }
 }

@@ -58,11 +58,25 @@ pub(crate) fn write_pose_steps<S: Real>(
     dt: S,
     out: &mut [S],
 ) {
+    // A static target (the paper's model, V_wo = 0): p⁺ = p − Δτ (lin + ang × p),
+    // Q⁺ = exp(−Δτ ang) ⊗ Q, the same values without the target's terms.
+    let moving = v_wo.iter().any(|v| *v != 0.0);
     let (vo, wo) = split_target_velocity::<S>(v_wo);
-    let f = quat::exp(&(wo * dt));
+    let f = if moving {
+        quat::exp(&(wo * dt))
+    } else {
+        [S::one(), S::zero(), S::zero(), S::zero()]
+    };
     for (k, (p, q, lin, ang)) in poses.into_iter().enumerate() {
-        let pn = p - (lin + ang.cross(p)) * dt + quat::to_rotation(q) * vo * dt;
-        let qn = quat::mul(&quat::mul(&quat::exp(&(-ang * dt)), q), &f);
+        let e = quat::mul(&quat::exp(&(-ang * dt)), q);
+        let (pn, qn) = if moving {
+            (
+                p - (lin + ang.cross(p)) * dt + quat::to_rotation(q) * vo * dt,
+                quat::mul(&e, &f),
+            )
+        } else {
+            (p - (lin + ang.cross(p)) * dt, e)
+        };
         let o = 7 * k;
         out[o..o + 3].copy_from_slice(pn.as_slice());
         out[o + 3..o + 7].copy_from_slice(&qn);
@@ -82,8 +96,12 @@ pub(crate) fn pose_step_adjoint(
     costates: [(&Vector3<f64>, &[f64; 4]); 2],
 ) -> PoseStepAdjoint {
     let v = Vector3::new(v_wo[0], v_wo[1], v_wo[2]);
-    let fq = quat::exp(&(Vector3::new(v_wo[3], v_wo[4], v_wo[5]) * dt));
     let moving = v_wo.iter().any(|x| *x != 0.0);
+    let fq = if moving {
+        quat::exp(&(Vector3::new(v_wo[3], v_wo[4], v_wo[5]) * dt))
+    } else {
+        [1.0, 0.0, 0.0, 0.0]
+    };
     let mut out = PoseStepAdjoint {
         b_p: [Vector3::zeros(); 2],
         b_q: [[0.0; 4]; 2],
@@ -94,7 +112,11 @@ pub(crate) fn pose_step_adjoint(
         // ∂/∂Q = L(E)ᵀ R(F)ᵀ λ, ∂/∂ang = −Δτ J_expᵀ (…); L(E)ᵀ = L(E*), R(F)ᵀ = R(F*) exactly.
         let phi = -ang * dt;
         let (e, coeff) = quat::exp_with_coefficients(&phi);
-        let lf = quat::mul(l_q, &[fq[0], -fq[1], -fq[2], -fq[3]]);
+        let lf = if moving {
+            quat::mul(l_q, &[fq[0], -fq[1], -fq[2], -fq[3]])
+        } else {
+            *l_q
+        };
         let back = quat::mul(&[e[0], -e[1], -e[2], -e[3]], &lf);
         out.b_q[k] = back;
         if moving {

@@ -140,6 +140,7 @@ fn quat_rate<S: Real>(q: &[S; 4], w: &Vector3<S>) -> [S; 4] {
 }
 
 impl OcpProblem for ReferenceOcp {
+    type StageRecord = ();
     fn state_dim(&self) -> usize {
         self.layout.state_dim()
     }

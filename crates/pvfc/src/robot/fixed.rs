@@ -12,12 +12,12 @@ use nalgebra::{SMatrix, SVector};
 
 /// An arm with `N` joints as the OCP model sees it: gravity-free dynamics (the torque law (16)
 /// compensates `g(q)`), the hand's body Jacobian, and their vector–Jacobian products.
-pub trait FixedArm<const N: usize>: Clone + Send + Sync {
+pub trait FixedArm<const N: usize>: Clone + Send + Sync + std::fmt::Debug {
     /// What a forward pass keeps of `q` for the other calls and for its reverse sweep (joint
     /// transforms, sines and cosines).
-    type Kinematics<S: Real>;
+    type Kinematics<S: Real>: Clone + std::fmt::Debug + Send;
     /// What one `C(q, v) w` pass keeps for [`FixedArm::dynamics_vjp`].
-    type Tape<S: Real>;
+    type Tape<S: Real>: Clone + std::fmt::Debug + Send;
 
     /// The forward quantities at `q`.
     fn kinematics<S: Real>(&self, q: &SVector<S, N>) -> Self::Kinematics<S>;
