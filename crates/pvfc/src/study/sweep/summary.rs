@@ -34,7 +34,7 @@ pub struct Group {
     pub fallbacks: usize,
     /// `J_I` of the complete runs.
     pub cost: LogHistogram,
-    /// Final `‖p_er‖` of the complete runs (m).
+    /// Final `‖p_er‖` of the complete runs that kept the target (m).
     pub position_error: LogHistogram,
 }
 
@@ -126,7 +126,10 @@ pub fn summarize(study: &Study, results: &Path, out: &Path) -> Result<SweepSumma
                     if let Some(v) = parse_opt(&record[c_cost]) {
                         g.cost.add(v);
                     }
-                    if let Some(v) = parse_opt(&record[c_pos]) {
+                    // A run that lost the target ends wherever the stopped arm is; its final
+                    // error says nothing about the loop.
+                    if let Some(v) = parse_opt(&record[c_pos]).filter(|_| record[c_lost].is_empty())
+                    {
                         g.position_error.add(v);
                     }
                 }
@@ -350,7 +353,7 @@ fn markdown(
     let grid = study.grid_points() > 1;
     let _ = writeln!(
         s,
-        "| controller |{} level | runs | converged | accurate | diverged | failed | target lost | limits exceeded | fallbacks | J_I median [p10, p90] | final ‖p_er‖ median / p90 (mm) |",
+        "| controller |{} level | runs | converged | accurate | diverged | failed | target lost | limits exceeded | fallbacks | J_I median [p10, p90] | final ‖p_er‖ median / p90 (mm, runs that kept the target) |",
         if grid { " grid point |" } else { "" }
     );
     let _ = writeln!(
@@ -359,9 +362,8 @@ fn markdown(
         if grid { "---|" } else { "" }
     );
     for ((ci, gp, li), g) in groups {
-        let complete = g.cost.count() > 0;
         let q = |h: &LogHistogram, p: f64, scale: f64| {
-            if complete {
+            if h.count() > 0 {
                 format!("{:.4}", h.quantile(p) * scale)
             } else {
                 "–".to_string()
