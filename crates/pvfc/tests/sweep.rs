@@ -174,8 +174,8 @@ fn the_thread_count_does_not_change_a_byte_and_the_draws_are_paired() {
     }
     assert_ne!(at(0, 1.0), at(1, 1.0), "samples differ");
 
-    // The calibration error is real: at level 0 the passivity law reaches the goal, with
-    // errors its final true error grows (the rows are read back from results.csv).
+    // results.csv reads back: every run completed, and both controllers ran at level 1 (the
+    // effect of a calibration error on the final pose is tested in tests/plant_errors.rs).
     let mut rd = csv::Reader::from_path(one.join("results.csv")).expect("csv");
     let headers = rd.headers().expect("header").clone();
     let col = |n: &str| headers.iter().position(|h| h == n).expect(n);
