@@ -240,7 +240,7 @@ pub fn adjoint_inv<S: Real>(g: &Pose<S>) -> Matrix6<S> {
 }
 
 /// `Ad(g⁻¹) V` applied to a twist without forming the 6×6 matrix.
-#[inline]
+#[inline(always)]
 pub fn adjoint_inv_apply<S: Real>(g: &Pose<S>, twist: &Vector6<S>) -> Vector6<S> {
     let v = twist.fixed_rows::<3>(0).into_owned();
     let w = twist.fixed_rows::<3>(3).into_owned();
@@ -251,7 +251,7 @@ pub fn adjoint_inv_apply<S: Real>(g: &Pose<S>, twist: &Vector6<S>) -> Vector6<S>
 }
 
 /// `Ad(g) V` applied to a twist without forming the 6×6 matrix.
-#[inline]
+#[inline(always)]
 pub fn adjoint_apply<S: Real>(g: &Pose<S>, twist: &Vector6<S>) -> Vector6<S> {
     let v = twist.fixed_rows::<3>(0).into_owned();
     let w = twist.fixed_rows::<3>(3).into_owned();
@@ -289,6 +289,7 @@ pub fn orthonormalize<S: Real>(r: &Matrix3<S>) -> Matrix3<S> {
 }
 
 /// `Ad(g⁻¹)ᵀ y` without forming the 6×6 matrix: `Ad(g⁻¹)ᵀ = [[R, 0], [p̂R, R]]`.
+#[inline(always)]
 pub fn adjoint_inv_transpose_apply<S: Real>(g: &Pose<S>, y: &Vector6<S>) -> Vector6<S> {
     // Ad(g⁻¹) = [[Rᵀ, −Rᵀp̂], [0, Rᵀ]] ⇒ Ad(g⁻¹)ᵀ = [[R, 0], [p̂R, R]] (since p̂ᵀ = −p̂).
     let a = y.fixed_rows::<3>(0).into_owned();
@@ -299,6 +300,7 @@ pub fn adjoint_inv_transpose_apply<S: Real>(g: &Pose<S>, y: &Vector6<S>) -> Vect
 }
 
 /// `Ad(g)ᵀ y`, the transpose of [`adjoint_apply`]'s matrix.
+#[inline(always)]
 pub fn adjoint_transpose_apply<S: Real>(g: &Pose<S>, y: &Vector6<S>) -> Vector6<S> {
     // Ad(g)ᵀ = [[Rᵀ, 0], [−Rᵀp̂, Rᵀ]].
     let a = y.fixed_rows::<3>(0).into_owned();

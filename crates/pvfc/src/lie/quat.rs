@@ -7,6 +7,7 @@ use crate::scalar::{c, re, Real};
 use nalgebra::{Matrix3, Vector3};
 
 /// Hamilton product `a ⊗ b`.
+#[inline(always)]
 pub fn mul<S: Real>(a: &[S; 4], b: &[S; 4]) -> [S; 4] {
     [
         a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
@@ -17,6 +18,7 @@ pub fn mul<S: Real>(a: &[S; 4], b: &[S; 4]) -> [S; 4] {
 }
 
 /// `exp` of a rotation vector `ω`: `[cos(θ/2), sin(θ/2) ω/θ]`, Taylor branch near 0.
+#[inline(always)]
 pub fn exp<S: Real>(w: &Vector3<S>) -> [S; 4] {
     let t2 = w.dot(w);
     let (cw, sw) = if re(t2) < TAYLOR_THETA_SQ {
@@ -35,6 +37,7 @@ pub fn exp<S: Real>(w: &Vector3<S>) -> [S; 4] {
 
 /// Rotation matrix of a quaternion, normalised first so the result is a rotation (and the
 /// cost is blind to the quaternion's norm).
+#[inline(always)]
 pub fn to_rotation<S: Real>(q: &[S; 4]) -> Matrix3<S> {
     let n2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
     let s = c::<S>(2.0) / n2;
@@ -69,6 +72,7 @@ pub fn from_rotation(r: &Matrix3<f64>) -> [f64; 4] {
 }
 
 /// `e_R` of the rotation of a (not necessarily unit) quaternion: `2 w v / |Q|²`.
+#[inline(always)]
 pub fn rotation_error<S: Real>(q: &[S; 4]) -> Vector3<S> {
     let n = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
     let s = q[0] * c::<S>(2.0) / n;
@@ -76,6 +80,7 @@ pub fn rotation_error<S: Real>(q: &[S; 4]) -> Vector3<S> {
 }
 
 /// `φ` of the rotation of a quaternion: `2 |v|² / |Q|²`.
+#[inline(always)]
 pub fn phi<S: Real>(q: &[S; 4]) -> S {
     let v2 = q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
     v2 * c::<S>(2.0) / (q[0] * q[0] + v2)
@@ -83,6 +88,7 @@ pub fn phi<S: Real>(q: &[S; 4]) -> S {
 
 /// `exp(φ)` and the coefficients `(sh, g)` of its derivative, `sh = sin(θ/2)/θ`,
 /// `g = sh'(θ)/θ`, from one sine/cosine pair (Taylor branch near θ = 0, as [`exp`]).
+#[inline(always)]
 pub fn exp_with_coefficients(phi: &Vector3<f64>) -> ([f64; 4], (f64, f64)) {
     let t2 = phi.dot(phi);
     let (cw, sh, g) = if t2 < 1e-6 {
@@ -101,12 +107,14 @@ pub fn exp_with_coefficients(phi: &Vector3<f64>) -> ([f64; 4], (f64, f64)) {
 
 /// `∇_φ [μᵀ exp(φ)]` for `exp(φ) = [cos(θ/2), sh φ]`:
 /// `−½ μ_w sh φ + sh μ_v + (μ_v·φ) g φ`.
+#[inline(always)]
 pub fn exp_vjp(phi: &Vector3<f64>, (sh, g): &(f64, f64), mu: &[f64; 4]) -> Vector3<f64> {
     let mv = Vector3::new(mu[1], mu[2], mu[3]);
     -phi * (0.5 * mu[0] * sh) + mv * *sh + phi * (mv.dot(phi) * *g)
 }
 
 /// Adds `∇_Q [ȳᵀ e_R(Q)]`, `e_R = 2 w v / N`, `N = |Q|²`.
+#[inline(always)]
 pub fn rotation_error_vjp(q: &[f64; 4], bar: &Vector3<f64>, out: &mut [f64; 4]) {
     let n = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
     let bv = bar[0] * q[1] + bar[1] * q[2] + bar[2] * q[3];
@@ -118,6 +126,7 @@ pub fn rotation_error_vjp(q: &[f64; 4], bar: &Vector3<f64>, out: &mut [f64; 4]) 
 }
 
 /// Adds `weight · ∇_Q φ(Q)`, `φ = 2|v|²/N`.
+#[inline(always)]
 pub fn phi_vjp(q: &[f64; 4], weight: f64, out: &mut [f64; 4]) {
     let v2 = q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
     let n = q[0] * q[0] + v2;

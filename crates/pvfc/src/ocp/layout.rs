@@ -176,7 +176,7 @@ impl<S: Real, const N: usize> State<S, N> {
     const LAYOUT: Layout = Layout::new(N);
 
     /// Reads a state vector (or a costate, or a gradient: anything in the state's layout).
-    #[inline]
+    #[inline(always)]
     pub fn read(x: &[S]) -> Self {
         let l = Self::LAYOUT;
         Self {
@@ -190,7 +190,7 @@ impl<S: Real, const N: usize> State<S, N> {
     }
 
     /// Writes into a vector in the state's layout.
-    #[inline]
+    #[inline(always)]
     pub fn write(&self, x: &mut [S]) {
         let l = Self::LAYOUT;
         x[l.q()].copy_from_slice(self.q.as_slice());
@@ -227,7 +227,7 @@ impl<S: Real, const N: usize> Input<S, N> {
     const LAYOUT: Layout = Layout::new(N);
 
     /// Reads an input vector (or anything in the input's layout).
-    #[inline]
+    #[inline(always)]
     pub fn read(u: &[S]) -> Self {
         let e = Self::LAYOUT.u_e().start;
         Self {
@@ -239,7 +239,7 @@ impl<S: Real, const N: usize> Input<S, N> {
     }
 
     /// Writes into a vector in the input's layout.
-    #[inline]
+    #[inline(always)]
     pub fn write(&self, u: &mut [S]) {
         let e = Self::LAYOUT.u_e().start;
         u[Self::LAYOUT.u_xi()].copy_from_slice(self.u_xi.as_slice());

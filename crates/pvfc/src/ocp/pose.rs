@@ -51,7 +51,7 @@ pub(crate) fn write_pose_rates<S: Real>(
 /// The pose part of the discrete step Φ (spatial form, module docs), written to
 /// `out = [p_ec⁺; Q_ec⁺; p_ee⁺; Q_ee⁺]`: `p⁺ = p − Δτ (lin + ang × p) + Δτ R(Q) v_wo`,
 /// `Q⁺ = exp(−Δτ ang) ⊗ Q ⊗ exp(Δτ ω_wo)`.
-#[inline]
+#[inline(always)]
 pub(crate) fn write_pose_steps<S: Real>(
     v_wo: &Vector6<f64>,
     poses: [PoseMotion<'_, S>; 2],
@@ -89,6 +89,7 @@ pub(crate) fn write_pose_steps<S: Real>(
 /// `p⁺ = p − Δτ (lin + ang × p) + Δτ R(Q) v_wo`, `Q⁺ = E ⊗ Q ⊗ F`, `E = exp(−Δτ ang)`,
 /// `F = exp(Δτ ω_wo)`, the gradient of `λ_pᵀ p⁺ + λ_Qᵀ Q⁺` with respect to `p`, `Q`, `lin` and
 /// `ang`. Poses: `[g_ec, g_ee]`, each `(p, Q, ang)`; costates `[(λ_p, λ_Q)]` in the same order.
+#[inline(always)]
 pub(crate) fn pose_step_adjoint(
     v_wo: &Vector6<f64>,
     dt: f64,

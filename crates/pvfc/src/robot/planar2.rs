@@ -136,6 +136,7 @@ impl FixedArm<2> for Planar2 {
     /// `C(q, v)` of the pass.
     type Tape<S: Real> = Matrix2<S>;
 
+    #[inline(always)]
     fn kinematics<S: Real>(&self, q: &SVector<S, 2>) -> PlanarKinematics<S> {
         PlanarKinematics {
             s2: q[1].sin(),
@@ -143,6 +144,7 @@ impl FixedArm<2> for Planar2 {
         }
     }
 
+    #[inline(always)]
     fn hand_jacobian<S: Real>(&self, k: &PlanarKinematics<S>) -> Matrix6x2<S> {
         let (l1, l2) = (c::<S>(self.l1), c::<S>(self.l2));
         let mut jb = Matrix6x2::zeros();
@@ -154,6 +156,7 @@ impl FixedArm<2> for Planar2 {
         jb
     }
 
+    #[inline(always)]
     fn inertia<S: Real>(&self, k: &PlanarKinematics<S>) -> Matrix2<S> {
         let beta = c::<S>(self.beta);
         let delta = c::<S>(self.delta);
@@ -166,6 +169,7 @@ impl FixedArm<2> for Planar2 {
         )
     }
 
+    #[inline(always)]
     fn coriolis_pass<S: Real>(
         &self,
         k: &PlanarKinematics<S>,
@@ -192,6 +196,7 @@ impl FixedArm<2> for Planar2 {
 
     /// `∂σ/∂w = Cᵀb`; with `B = b wᵀ`, `∂σ/∂v = κ (B₀₁ − B₁₀, B₀₀ + B₀₁)`; q2 enters through
     /// `κ' = −β cos q2` and `∂M/∂q2 = −β sin q2 [[2, 1], [1, 0]]`.
+    #[inline(always)]
     fn dynamics_vjp(
         &self,
         k: &PlanarKinematics<f64>,
@@ -216,6 +221,7 @@ impl FixedArm<2> for Planar2 {
     }
 
     /// Only `J₀₀ = L1 sin q2` and `J₁₀ = L1 cos q2 + L2` depend on q.
+    #[inline(always)]
     fn jacobian_vjp(
         &self,
         k: &PlanarKinematics<f64>,
