@@ -73,6 +73,50 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     (acc[0] + acc[2]) + (acc[1] + acc[3]) + tail
 }
 
+/// `w ← w − h v`, then [`dot`]`(w, u)` (or `dot(w, w)` without `u`) in the same pass over `w`:
+/// modified Gram–Schmidt's update by one basis vector fused with its projection on the next
+/// (or the new vector's norm). The same operations in the same order as the two passes (each
+/// lane `k mod 4` accumulates its products in turn), so the same values; one pass over `w`
+/// instead of two, and the dot product's chain of additions overlaps the update.
+#[inline]
+fn sub_scaled_then_dot(w: &mut [f64], h: f64, v: &[f64], u: Option<&[f64]>) -> f64 {
+    debug_assert_eq!(w.len(), v.len());
+    let mut acc = [0.0f64; 4];
+    let mut tail = 0.0;
+    let (mut cw, cv) = (w.chunks_exact_mut(4), v.chunks_exact(4));
+    let rv = cv.remainder();
+    match u {
+        Some(u) => {
+            debug_assert_eq!(u.len(), v.len());
+            let cu = u.chunks_exact(4);
+            let ru = cu.remainder();
+            for ((x, y), z) in (&mut cw).zip(cv).zip(cu) {
+                for k in 0..4 {
+                    x[k] -= h * y[k];
+                    acc[k] += x[k] * z[k];
+                }
+            }
+            for ((x, &y), &z) in cw.into_remainder().iter_mut().zip(rv).zip(ru) {
+                *x -= h * y;
+                tail += *x * z;
+            }
+        }
+        None => {
+            for (x, y) in (&mut cw).zip(cv) {
+                for k in 0..4 {
+                    x[k] -= h * y[k];
+                    acc[k] += x[k] * x[k];
+                }
+            }
+            for (x, &y) in cw.into_remainder().iter_mut().zip(rv) {
+                *x -= h * y;
+                tail += *x * *x;
+            }
+        }
+    }
+    (acc[0] + acc[2]) + (acc[1] + acc[3]) + tail
+}
+
 /// `a ← a · s`.
 #[inline]
 fn scale_by(a: &mut [f64], s: f64) {
@@ -165,15 +209,26 @@ impl Gmres {
             let (done, rest) = self.basis.split_at_mut((k + 1) * n);
             apply(&done[k * n..], &mut self.w);
             // Modified Gram–Schmidt.
-            for j in 0..=k {
-                let vj = &done[j * n..(j + 1) * n];
-                let hjk = dot_with(lanes, &self.w, vj);
-                self.hess[j * kmax + k] = hjk;
-                for (wi, &vi) in self.w.iter_mut().zip(vj) {
-                    *wi -= hjk * vi;
+            let hnext = if lanes {
+                // Each update fused with the next projection (or the norm): the same values.
+                let mut hjk = dot(&self.w, &done[..n]);
+                for j in 0..=k {
+                    self.hess[j * kmax + k] = hjk;
+                    let next = (j < k).then(|| &done[(j + 1) * n..(j + 2) * n]);
+                    hjk = sub_scaled_then_dot(&mut self.w, hjk, &done[j * n..(j + 1) * n], next);
                 }
-            }
-            let hnext = norm_with(lanes, &self.w);
+                hjk.sqrt()
+            } else {
+                for j in 0..=k {
+                    let vj = &done[j * n..(j + 1) * n];
+                    let hjk = dot_with(lanes, &self.w, vj);
+                    self.hess[j * kmax + k] = hjk;
+                    for (wi, &vi) in self.w.iter_mut().zip(vj) {
+                        *wi -= hjk * vi;
+                    }
+                }
+                norm_with(lanes, &self.w)
+            };
             self.hess[(k + 1) * kmax + k] = hnext;
             if hnext > 0.0 {
                 if lanes {
@@ -260,6 +315,29 @@ mod tests {
                 "n = {n}: {} vs {serial}",
                 dot(&a, &b)
             );
+        }
+    }
+
+    #[test]
+    fn fused_update_and_dot_match_the_two_passes_bitwise() {
+        for n in 0..13 {
+            let w0: Vec<f64> = (0..n).map(|k| (0.3 * k as f64).sin() + 0.1).collect();
+            let v: Vec<f64> = (0..n).map(|k| 1.0 / (1.0 + k as f64)).collect();
+            let u: Vec<f64> = (0..n).map(|k| (0.7 * k as f64).cos()).collect();
+            let h = 0.37;
+            let mut two = w0.clone();
+            two.iter_mut().zip(&v).for_each(|(a, b)| *a -= h * b);
+            for next in [Some(&u[..]), None] {
+                let mut w = w0.clone();
+                let fused = sub_scaled_then_dot(&mut w, h, &v, next);
+                let expected = dot(&two, next.unwrap_or(&two));
+                assert_eq!(w, two, "n = {n}: the update differs");
+                assert_eq!(
+                    fused.to_bits(),
+                    expected.to_bits(),
+                    "n = {n}: {fused} vs {expected}"
+                );
+            }
         }
     }
 
