@@ -311,6 +311,56 @@ pub fn adjoint_transpose_apply<S: Real>(g: &Pose<S>, y: &Vector6<S>) -> Vector6<
     Vector6::new(upper[0], upper[1], upper[2], lower[0], lower[1], lower[2])
 }
 
+/// The four adjoint products above for a pure translation `g = (p, I)`, where they reduce to
+/// cross products: the same values as [`adjoint_apply`], [`adjoint_inv_apply`],
+/// [`adjoint_inv_transpose_apply`] and [`adjoint_transpose_apply`] with `R = I` (the products
+/// by `I` are exact), without those products. The OCP's reference `g_d` is one in the paper
+/// (`R_d = I`).
+pub mod translation {
+    use crate::scalar::Real;
+    use nalgebra::{Vector3, Vector6};
+
+    #[inline(always)]
+    fn split<S: Real>(t: &Vector6<S>) -> (Vector3<S>, Vector3<S>) {
+        (
+            t.fixed_rows::<3>(0).into_owned(),
+            t.fixed_rows::<3>(3).into_owned(),
+        )
+    }
+
+    /// `Ad(g) V = [v + p × ω; ω]`.
+    #[inline(always)]
+    pub fn adjoint_apply<S: Real>(p: &Vector3<S>, twist: &Vector6<S>) -> Vector6<S> {
+        let (v, w) = split(twist);
+        let lin = v + p.cross(&w);
+        Vector6::new(lin[0], lin[1], lin[2], w[0], w[1], w[2])
+    }
+
+    /// `Ad(g⁻¹) V = [v − p × ω; ω]`.
+    #[inline(always)]
+    pub fn adjoint_inv_apply<S: Real>(p: &Vector3<S>, twist: &Vector6<S>) -> Vector6<S> {
+        let (v, w) = split(twist);
+        let lin = v - p.cross(&w);
+        Vector6::new(lin[0], lin[1], lin[2], w[0], w[1], w[2])
+    }
+
+    /// `Ad(g⁻¹)ᵀ y = [a; p × a + b]`.
+    #[inline(always)]
+    pub fn adjoint_inv_transpose_apply<S: Real>(p: &Vector3<S>, y: &Vector6<S>) -> Vector6<S> {
+        let (a, b) = split(y);
+        let lower = p.cross(&a) + b;
+        Vector6::new(a[0], a[1], a[2], lower[0], lower[1], lower[2])
+    }
+
+    /// `Ad(g)ᵀ y = [a; b − p × a]`.
+    #[inline(always)]
+    pub fn adjoint_transpose_apply<S: Real>(p: &Vector3<S>, y: &Vector6<S>) -> Vector6<S> {
+        let (a, b) = split(y);
+        let lower = b - p.cross(&a);
+        Vector6::new(a[0], a[1], a[2], lower[0], lower[1], lower[2])
+    }
+}
+
 pub mod quat;
 
 #[cfg(test)]

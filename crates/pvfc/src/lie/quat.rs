@@ -87,20 +87,21 @@ pub fn phi<S: Real>(q: &[S; 4]) -> S {
 }
 
 /// `exp(φ)` and the coefficients `(sh, g)` of its derivative, `sh = sin(θ/2)/θ`,
-/// `g = sh'(θ)/θ`, from one sine/cosine pair (Taylor branch near θ = 0, as [`exp`]).
+/// `g = sh'(θ)/θ`, from one sine/cosine pair (the Taylor branch near θ = 0 and the values of
+/// [`exp`]: the step of the OCP keeps them for its adjoint, [`exp_vjp`]).
 #[inline(always)]
-pub fn exp_with_coefficients(phi: &Vector3<f64>) -> ([f64; 4], (f64, f64)) {
+pub fn exp_with_coefficients<S: Real>(phi: &Vector3<S>) -> ([S; 4], (S, S)) {
     let t2 = phi.dot(phi);
-    let (cw, sh, g) = if t2 < 1e-6 {
+    let (cw, sh, g) = if re(t2) < TAYLOR_THETA_SQ {
         (
-            1.0 - t2 / 8.0 + t2 * t2 / 384.0,
-            0.5 - t2 / 48.0 + t2 * t2 / 3840.0,
-            -1.0 / 24.0 + t2 / 960.0,
+            S::one() - t2 / c::<S>(8.0) + t2 * t2 / c::<S>(384.0),
+            c::<S>(0.5) - t2 / c::<S>(48.0) + t2 * t2 / c::<S>(3840.0),
+            c::<S>(-1.0 / 24.0) + t2 / c::<S>(960.0),
         )
     } else {
         let th = t2.sqrt();
-        let (s, co) = (th / 2.0).sin_cos();
-        (co, s / th, (0.5 * th * co - s) / (th * t2))
+        let (s, co) = (th / c::<S>(2.0)).sin_cos();
+        (co, s / th, (c::<S>(0.5) * th * co - s) / (th * t2))
     };
     ([cw, phi[0] * sh, phi[1] * sh, phi[2] * sh], (sh, g))
 }

@@ -18,11 +18,13 @@
 
 use super::layout::{Input, State};
 use super::limits::{OcpLimits, Quantity};
-use super::pose::{pose_step_adjoint, write_pose_rates, write_pose_steps, PoseMotion};
+use super::pose::{
+    pose_exponentials, pose_step_adjoint, write_pose_rates, write_pose_steps, PoseExp, PoseMotion,
+};
 use crate::error_system::CostWeights;
 use crate::lie::{
     adjoint_apply, adjoint_inv_apply, adjoint_inv_transpose_apply, adjoint_transpose_apply, quat,
-    Pose,
+    translation, Pose,
 };
 use crate::robot::FixedArm;
 use crate::scalar::{c, re, Real};
@@ -39,6 +41,9 @@ pub struct VisualServoModel<A, const N: usize> {
     v_wo: Vector6<f64>,
     /// The arm's limits as stage constraints (model §12); the state then ends with `q̇_d⁻`.
     limits: Option<OcpLimits>,
+    /// `R_d = I` (the paper's `g_d`): the adjoints of `g_d` are the cheaper ones of a
+    /// translation ([`crate::lie::translation`], the same values).
+    rd_identity: bool,
 }
 
 /// A factorised symmetric positive definite N × N matrix: an explicit inverse for N ≤ 2 (cheaper
@@ -288,6 +293,8 @@ struct Forward<A: FixedArm<N>, S: Real, const N: usize> {
 pub struct StageRecord<A: FixedArm<N>, const N: usize> {
     forward: Option<Forward<A, f64, N>>,
     torque: Option<(SVector<f64, N>, A::Tape<f64>)>,
+    /// The exponentials of the two pose steps at the sweep's `Δτ`, for their adjoint.
+    pose_exps: [PoseExp<f64>; 2],
 }
 
 impl<A: FixedArm<N>, const N: usize> Default for StageRecord<A, N> {
@@ -295,6 +302,7 @@ impl<A: FixedArm<N>, const N: usize> Default for StageRecord<A, N> {
         Self {
             forward: None,
             torque: None,
+            pose_exps: [([1.0, 0.0, 0.0, 0.0], (0.5, -1.0 / 24.0)); 2],
         }
     }
 }
@@ -303,12 +311,54 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
     /// The OCP for this arm, reference `g_d` and weights (checked by the caller: R has N + 12
     /// entries).
     pub fn new(arm: A, g_d: Pose<f64>, weights: CostWeights) -> Self {
+        let rd_identity = g_d.r == nalgebra::Matrix3::identity();
         Self {
             arm,
             g_d,
             weights,
             v_wo: Vector6::zeros(),
             limits: None,
+            rd_identity,
+        }
+    }
+
+    /// `Ad(g_d) V` (`g_d`: the reference in the scalar type).
+    #[inline(always)]
+    fn ad_gd<S: Real>(&self, g_d: &Pose<S>, t: &Vector6<S>) -> Vector6<S> {
+        if self.rd_identity {
+            translation::adjoint_apply(&g_d.p, t)
+        } else {
+            adjoint_apply(g_d, t)
+        }
+    }
+
+    /// `Ad(g_d⁻¹) V`.
+    #[inline(always)]
+    fn ad_gd_inv<S: Real>(&self, g_d: &Pose<S>, t: &Vector6<S>) -> Vector6<S> {
+        if self.rd_identity {
+            translation::adjoint_inv_apply(&g_d.p, t)
+        } else {
+            adjoint_inv_apply(g_d, t)
+        }
+    }
+
+    /// `Ad(g_d⁻¹)ᵀ y`.
+    #[inline(always)]
+    fn ad_gd_inv_t<S: Real>(&self, g_d: &Pose<S>, y: &Vector6<S>) -> Vector6<S> {
+        if self.rd_identity {
+            translation::adjoint_inv_transpose_apply(&g_d.p, y)
+        } else {
+            adjoint_inv_transpose_apply(g_d, y)
+        }
+    }
+
+    /// `Ad(g_d)ᵀ y`.
+    #[inline(always)]
+    fn ad_gd_t<S: Real>(&self, g_d: &Pose<S>, y: &Vector6<S>) -> Vector6<S> {
+        if self.rd_identity {
+            translation::adjoint_transpose_apply(&g_d.p, y)
+        } else {
+            adjoint_transpose_apply(g_d, y)
         }
     }
 
@@ -357,22 +407,26 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
     }
 
     /// The step Φ from a stage's forward quantities (model §8.3): Euler on q, ξ and p,
-    /// rotations on the group.
+    /// rotations on the group. Returns the pose steps' exponentials (for their adjoint).
     #[inline(always)]
-    fn step_from<S: Real>(&self, f: &Forward<A, S, N>, x: &[S], dt: S, xn: &mut [S]) {
+    fn step_from<S: Real>(
+        &self,
+        f: &Forward<A, S, N>,
+        x: &[S],
+        dt: S,
+        xn: &mut [S],
+    ) -> [PoseExp<S>; 2] {
         for i in 0..N {
             xn[i] = x[i] + f.dq[i] * dt;
             xn[N + i] = x[N + i] + f.dxi[i] * dt;
         }
-        write_pose_steps(
-            &self.v_wo,
-            Self::pose_motions(f),
-            dt,
-            State::<S, N>::poses_mut(xn),
-        );
+        let motions = Self::pose_motions(f);
+        let exps = pose_exponentials(&motions, dt);
+        write_pose_steps(&self.v_wo, motions, &exps, dt, State::<S, N>::poses_mut(xn));
         if self.limits.is_some() {
             xn[Self::DELAY..Self::DELAY + N].copy_from_slice(f.d.as_slice());
         }
+        exps
     }
 
     /// The constraint values (model §12) from a stage's forward quantities and, with torque
@@ -434,17 +488,17 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         let m = Spd::factor(self.arm.inertia(&kin))?;
         // q̇ = ξ + J_b† Ad(g_d) u_c.
         let g_d: Pose<S> = self.g_d.lift();
-        let a = adjoint_apply(&g_d, &u.u_c);
+        let a = self.ad_gd(&g_d, &u.u_c);
         let (d, pinv) = Pinv::apply(&jb, &a)?;
         let dq = x.xi + d;
         // ξ̇ = M⁻¹(−C(q, q̇)ξ + J_bᵀ Ad(g_d⁻¹)ᵀ e_c + u_ξ).
         let er = quat::rotation_error(&x.quat_ec);
         let e_c = Vector6::new(x.p_ec[0], x.p_ec[1], x.p_ec[2], er[0], er[1], er[2]);
-        let beta_ec = adjoint_inv_transpose_apply(&g_d, &e_c);
+        let beta_ec = self.ad_gd_inv_t(&g_d, &e_c);
         let (c_xi, tape) = self.arm.coriolis_pass(&kin, &dq, &x.xi);
         let dxi = m.solve(&(-c_xi + jb.transpose() * beta_ec + u.u_xi));
         // w = Ad(g_d⁻¹) J_b q̇.
-        let w = adjoint_inv_apply(&g_d, &(jb * dq));
+        let w = self.ad_gd_inv(&g_d, &(jb * dq));
         Some(Forward {
             x,
             u,
@@ -471,6 +525,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         &self,
         f: &Forward<A, f64, N>,
         tape: &mut A::Tape<f64>,
+        exps: &[PoseExp<f64>; 2],
         u: &[f64],
         dt: f64,
         lam: &[f64],
@@ -492,6 +547,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
                 (&f.x.p_ee, &f.x.quat_ee, &f.u.u_e_w),
             ],
             [(&l.p_ec, &l.quat_ec), (&l.p_ee, &l.quat_ee)],
+            exps,
         );
         b_pc += poses.b_p[0];
         b_pe += poses.b_p[1];
@@ -508,7 +564,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         );
 
         // w = Ad(g_d⁻¹) hand, hand = J_b q̇.
-        let b_hand = adjoint_inv_transpose_apply(&self.g_d, &b_w);
+        let b_hand = self.ad_gd_inv_t(&self.g_d, &b_w);
         let mut b_dq = f.jb.transpose() * b_hand + l.q * dt;
         let mut b_j: SMatrix<f64, 6, N> = b_hand * f.dq.transpose();
 
@@ -523,7 +579,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         // J_bᵀ β with β = Ad(g_d⁻¹)ᵀ e_c.
         let b_beta = f.jb * b_r;
         b_j += f.beta_ec * b_r.transpose();
-        let b_ec = adjoint_inv_apply(&self.g_d, &b_beta);
+        let b_ec = self.ad_gd_inv(&self.g_d, &b_beta);
         b_pc += Vector3::new(b_ec[0], b_ec[1], b_ec[2]);
         quat::rotation_error_vjp(
             &f.x.quat_ec,
@@ -540,7 +596,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         };
         let (b_j_pinv, b_a) = f.pinv.vjp(&f.jb, &f.a, &f.d, &b_d);
         b_j += b_j_pinv;
-        let b_uc = adjoint_transpose_apply(&self.g_d, &b_a);
+        let b_uc = self.ad_gd_t(&self.g_d, &b_a);
         b_q += self.arm.jacobian_vjp(&f.kin, &f.jb, &b_j);
 
         // Stage cost l Δτ.
@@ -563,16 +619,21 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
             // q̇_d⁻ enters only the constraints (their share is added by the solver).
             gx[Self::DELAY..Self::DELAY + N].fill(0.0);
         }
+        // (∂s/∂u)/Δτ = b_u/Δτ + 2 R u, written once (writing b_u and reading it back stalls on
+        // the narrow stores).
         let inv_dt = 1.0 / dt;
-        Input::<f64, N> {
-            u_xi: b_r,
-            u_c: b_uc,
-            u_e_v: b_ue_v,
-            u_e_w: b_ue_w,
-        }
-        .write(gu);
-        for ((g, &ui), &ri) in gu.iter_mut().zip(u).zip(&wt.r) {
-            *g = *g * inv_dt + 2.0 * ri * ui;
+        let parts: [&[f64]; 4] = [
+            b_r.as_slice(),
+            b_uc.as_slice(),
+            b_ue_v.as_slice(),
+            b_ue_w.as_slice(),
+        ];
+        let mut i = 0;
+        for part in parts {
+            for &b in part {
+                gu[i] = b * inv_dt + 2.0 * wt.r[i] * u[i];
+                i += 1;
+            }
         }
     }
 
@@ -650,7 +711,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let Some(f) = &record.forward else {
             return write_nan(xn);
         };
-        self.step_from(f, x, dt, xn);
+        record.pose_exps = self.step_from(f, x, dt, xn);
         if let Some(lim) = self.limits.as_ref().filter(|l| l.has_torque) {
             record.torque = Some(self.predicted_torque(f, x, lim));
         }
@@ -674,7 +735,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
             return false;
         };
         let mut tape = f.tape.clone();
-        self.gradient_from(f, &mut tape, u, dt, lam, gx, gu);
+        self.gradient_from(f, &mut tape, &record.pose_exps, u, dt, lam, gx, gu);
         true
     }
 
@@ -762,7 +823,8 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
             return false;
         };
         let mut tape = f.tape.clone();
-        self.gradient_from(&f, &mut tape, u, dt, lam, gx, gu);
+        let exps = pose_exponentials(&Self::pose_motions(&f), dt);
+        self.gradient_from(&f, &mut tape, &exps, u, dt, lam, gx, gu);
         true
     }
 
@@ -903,7 +965,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
                 gx[Self::DELAY + i] -= mb[i];
             }
             b_j += f.beta_ec * b_tau.transpose();
-            let b_ec = adjoint_inv_apply(&self.g_d, &(f.jb * b_tau));
+            let b_ec = self.ad_gd_inv(&self.g_d, &(f.jb * b_tau));
             let mut b_qc = [0.0; 4];
             quat::rotation_error_vjp(
                 &f.x.quat_ec,
@@ -926,7 +988,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         b_d += b_dq;
         let (b_j_pinv, b_a) = f.pinv.vjp(&f.jb, &f.a, &f.d, &b_d);
         b_j += b_j_pinv;
-        let b_uc = adjoint_transpose_apply(&self.g_d, &b_a);
+        let b_uc = self.ad_gd_t(&self.g_d, &b_a);
         b_q += self.arm.jacobian_vjp(&f.kin, &f.jb, &b_j);
         let l = super::layout::Layout::new(N);
         for (g, b) in gx[l.q()].iter_mut().zip(b_q.iter()) {

@@ -48,13 +48,30 @@ pub(crate) fn write_pose_rates<S: Real>(
     }
 }
 
+/// The exponential `E = exp(−Δτ ang)` of each pose's step with the coefficients `(sh, g)` of its
+/// derivative ([`quat::exp_with_coefficients`]): computed once by the step and kept for its
+/// adjoint.
+pub(crate) type PoseExp<S> = ([S; 4], (S, S));
+
+/// [`PoseExp`] of the two poses' steps `[g_ec, g_ee]` over `Δτ`.
+#[inline(always)]
+pub(crate) fn pose_exponentials<S: Real>(poses: &[PoseMotion<'_, S>; 2], dt: S) -> [PoseExp<S>; 2] {
+    let [(_, _, _, a0), (_, _, _, a1)] = poses;
+    [
+        quat::exp_with_coefficients(&(-a0 * dt)),
+        quat::exp_with_coefficients(&(-a1 * dt)),
+    ]
+}
+
 /// The pose part of the discrete step Φ (spatial form, module docs), written to
 /// `out = [p_ec⁺; Q_ec⁺; p_ee⁺; Q_ee⁺]`: `p⁺ = p − Δτ (lin + ang × p) + Δτ R(Q) v_wo`,
-/// `Q⁺ = exp(−Δτ ang) ⊗ Q ⊗ exp(Δτ ω_wo)`.
+/// `Q⁺ = exp(−Δτ ang) ⊗ Q ⊗ exp(Δτ ω_wo)`, with the exponentials `exps` of
+/// [`pose_exponentials`].
 #[inline(always)]
 pub(crate) fn write_pose_steps<S: Real>(
     v_wo: &Vector6<f64>,
     poses: [PoseMotion<'_, S>; 2],
+    exps: &[PoseExp<S>; 2],
     dt: S,
     out: &mut [S],
 ) {
@@ -67,8 +84,8 @@ pub(crate) fn write_pose_steps<S: Real>(
     } else {
         [S::one(), S::zero(), S::zero(), S::zero()]
     };
-    for (k, (p, q, lin, ang)) in poses.into_iter().enumerate() {
-        let e = quat::mul(&quat::exp(&(-ang * dt)), q);
+    for (k, ((p, q, lin, ang), (ex, _))) in poses.into_iter().zip(exps).enumerate() {
+        let e = quat::mul(ex, q);
         let (pn, qn) = if moving {
             (
                 p - (lin + ang.cross(p)) * dt + quat::to_rotation(q) * vo * dt,
@@ -83,18 +100,33 @@ pub(crate) fn write_pose_steps<S: Real>(
     }
 }
 
+/// `∇_Q [λ_pᵀ R(Q) v_wo]` (a moving target's term of the pose step's adjoint), by a 4-direction
+/// dual number; kept out of line, since the paper's static target never needs it.
+#[cold]
+#[inline(never)]
+fn target_velocity_gradient(q: &[f64; 4], v: &Vector3<f64>, l_p: &Vector3<f64>) -> [f64; 4] {
+    let qd: [DualSVec64<4>; 4] =
+        std::array::from_fn(|j| DualSVec64::<4>::from_re(q[j]).derivative(j));
+    let rv = quat::to_rotation(&qd) * v.map(DualSVec64::<4>::from);
+    let s = rv.dot(&l_p.map(DualSVec64::<4>::from));
+    let grad = s.eps.unwrap_generic(nalgebra::Const::<4>, nalgebra::U1);
+    [grad[0], grad[1], grad[2], grad[3]]
+}
+
 /// Adjoints of the two pose steps of Φ (model §8.3, spatial form, see the module docs), shared by
 /// the hand-written gradients of every arm: for each pose `(p, Q)` moved by the spatial velocity
 /// `(lin, ang)` and the target's body velocity `V_wo`,
 /// `p⁺ = p − Δτ (lin + ang × p) + Δτ R(Q) v_wo`, `Q⁺ = E ⊗ Q ⊗ F`, `E = exp(−Δτ ang)`,
 /// `F = exp(Δτ ω_wo)`, the gradient of `λ_pᵀ p⁺ + λ_Qᵀ Q⁺` with respect to `p`, `Q`, `lin` and
-/// `ang`. Poses: `[g_ec, g_ee]`, each `(p, Q, ang)`; costates `[(λ_p, λ_Q)]` in the same order.
+/// `ang`. Poses: `[g_ec, g_ee]`, each `(p, Q, ang)`; costates `[(λ_p, λ_Q)]` in the same order;
+/// `exps` the step's [`pose_exponentials`] at this `Δτ`.
 #[inline(always)]
 pub(crate) fn pose_step_adjoint(
     v_wo: &Vector6<f64>,
     dt: f64,
     poses: [(&Vector3<f64>, &[f64; 4], &Vector3<f64>); 2],
     costates: [(&Vector3<f64>, &[f64; 4]); 2],
+    exps: &[PoseExp<f64>; 2],
 ) -> PoseStepAdjoint {
     let v = Vector3::new(v_wo[0], v_wo[1], v_wo[2]);
     let moving = v_wo.iter().any(|x| *x != 0.0);
@@ -109,10 +141,11 @@ pub(crate) fn pose_step_adjoint(
         b_lin: [Vector3::zeros(); 2],
         b_ang: [Vector3::zeros(); 2],
     };
-    for (k, ((p, q, ang), (l_p, l_q))) in poses.into_iter().zip(costates).enumerate() {
+    for (k, (((p, q, ang), (l_p, l_q)), (e, coeff))) in
+        poses.into_iter().zip(costates).zip(exps).enumerate()
+    {
         // ∂/∂Q = L(E)ᵀ R(F)ᵀ λ, ∂/∂ang = −Δτ J_expᵀ (…); L(E)ᵀ = L(E*), R(F)ᵀ = R(F*) exactly.
         let phi = -ang * dt;
-        let (e, coeff) = quat::exp_with_coefficients(&phi);
         let lf = if moving {
             quat::mul(l_q, &[fq[0], -fq[1], -fq[2], -fq[3]])
         } else {
@@ -121,19 +154,15 @@ pub(crate) fn pose_step_adjoint(
         let back = quat::mul(&[e[0], -e[1], -e[2], -e[3]], &lf);
         out.b_q[k] = back;
         if moving {
-            // ∇_Q [λ_pᵀ R(Q) v_wo] Δτ, by a 4-direction dual number.
-            let qd: [DualSVec64<4>; 4] =
-                std::array::from_fn(|j| DualSVec64::<4>::from_re(q[j]).derivative(j));
-            let rv = quat::to_rotation(&qd) * v.map(DualSVec64::<4>::from);
-            let s = rv.dot(&l_p.map(DualSVec64::<4>::from));
-            let grad = s.eps.unwrap_generic(nalgebra::Const::<4>, nalgebra::U1);
+            // ∇_Q [λ_pᵀ R(Q) v_wo] Δτ.
+            let grad = target_velocity_gradient(q, &v, l_p);
             for j in 0..4 {
                 out.b_q[k][j] += grad[j] * dt;
             }
         }
         let mu = quat::mul(&lf, &[q[0], -q[1], -q[2], -q[3]]);
         // p⁺ = p − Δτ (lin + ang × p).
-        out.b_ang[k] = -quat::exp_vjp(&phi, &coeff, &mu) * dt - p.cross(l_p) * dt;
+        out.b_ang[k] = -quat::exp_vjp(&phi, coeff, &mu) * dt - p.cross(l_p) * dt;
         out.b_lin[k] = -l_p * dt;
         out.b_p[k] = ang.cross(l_p) * dt;
     }
