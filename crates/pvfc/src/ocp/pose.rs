@@ -135,11 +135,15 @@ pub(crate) fn pose_step_adjoint(
     } else {
         [1.0, 0.0, 0.0, 0.0]
     };
-    // Each pose's adjoint built whole (no zeroed result overwritten in place: those narrow
-    // stores, read back wide, stalled the copy).
-    let one = |(p, q, ang): (&Vector3<f64>, &[f64; 4], &Vector3<f64>),
-               (l_p, l_q): (&Vector3<f64>, &[f64; 4]),
-               (e, coeff): &PoseExp<f64>| {
+    let mut out = PoseStepAdjoint {
+        b_p: [Vector3::zeros(); 2],
+        b_q: [[0.0; 4]; 2],
+        b_lin: [Vector3::zeros(); 2],
+        b_ang: [Vector3::zeros(); 2],
+    };
+    for (k, (((p, q, ang), (l_p, l_q)), (e, coeff))) in
+        poses.into_iter().zip(costates).zip(exps).enumerate()
+    {
         // ∂/∂Q = L(E)ᵀ R(F)ᵀ λ, ∂/∂ang = −Δτ J_expᵀ (…); L(E)ᵀ = L(E*), R(F)ᵀ = R(F*) exactly.
         let phi = -ang * dt;
         let lf = if moving {
@@ -147,29 +151,22 @@ pub(crate) fn pose_step_adjoint(
         } else {
             *l_q
         };
-        let mut b_q = quat::mul(&[e[0], -e[1], -e[2], -e[3]], &lf);
+        let back = quat::mul(&[e[0], -e[1], -e[2], -e[3]], &lf);
+        out.b_q[k] = back;
         if moving {
             // ∇_Q [λ_pᵀ R(Q) v_wo] Δτ.
             let grad = target_velocity_gradient(q, &v, l_p);
             for j in 0..4 {
-                b_q[j] += grad[j] * dt;
+                out.b_q[k][j] += grad[j] * dt;
             }
         }
         let mu = quat::mul(&lf, &[q[0], -q[1], -q[2], -q[3]]);
         // p⁺ = p − Δτ (lin + ang × p).
-        let b_ang = -quat::exp_vjp(&phi, coeff, &mu) * dt - p.cross(l_p) * dt;
-        (ang.cross(l_p) * dt, b_q, -l_p * dt, b_ang)
-    };
-    let [pc, pe] = poses;
-    let [lc, le] = costates;
-    let (bp0, bq0, bl0, ba0) = one(pc, lc, &exps[0]);
-    let (bp1, bq1, bl1, ba1) = one(pe, le, &exps[1]);
-    PoseStepAdjoint {
-        b_p: [bp0, bp1],
-        b_q: [bq0, bq1],
-        b_lin: [bl0, bl1],
-        b_ang: [ba0, ba1],
+        out.b_ang[k] = -quat::exp_vjp(&phi, coeff, &mu) * dt - p.cross(l_p) * dt;
+        out.b_lin[k] = -l_p * dt;
+        out.b_p[k] = ang.cross(l_p) * dt;
     }
+    out
 }
 
 /// What [`pose_step_adjoint`] returns, per pose `[g_ec, g_ee]` (the costate's direct part
