@@ -156,8 +156,8 @@ pub(crate) fn pose_step_adjoint(
         if moving {
             // ∇_Q [λ_pᵀ R(Q) v_wo] Δτ.
             let grad = target_velocity_gradient(q, &v, l_p);
-            for j in 0..4 {
-                out.b_q[k][j] += grad[j] * dt;
+            for (b, g) in out.b_q[k].iter_mut().zip(grad) {
+                *b += g * dt;
             }
         }
         let mu = quat::mul(&lf, &[q[0], -q[1], -q[2], -q[3]]);
