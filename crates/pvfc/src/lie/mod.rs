@@ -240,7 +240,7 @@ pub fn adjoint_inv<S: Real>(g: &Pose<S>) -> Matrix6<S> {
 }
 
 /// `Ad(g⁻¹) V` applied to a twist without forming the 6×6 matrix.
-#[inline]
+#[inline(always)]
 pub fn adjoint_inv_apply<S: Real>(g: &Pose<S>, twist: &Vector6<S>) -> Vector6<S> {
     let v = twist.fixed_rows::<3>(0).into_owned();
     let w = twist.fixed_rows::<3>(3).into_owned();
@@ -251,7 +251,7 @@ pub fn adjoint_inv_apply<S: Real>(g: &Pose<S>, twist: &Vector6<S>) -> Vector6<S>
 }
 
 /// `Ad(g) V` applied to a twist without forming the 6×6 matrix.
-#[inline]
+#[inline(always)]
 pub fn adjoint_apply<S: Real>(g: &Pose<S>, twist: &Vector6<S>) -> Vector6<S> {
     let v = twist.fixed_rows::<3>(0).into_owned();
     let w = twist.fixed_rows::<3>(3).into_owned();
@@ -289,6 +289,7 @@ pub fn orthonormalize<S: Real>(r: &Matrix3<S>) -> Matrix3<S> {
 }
 
 /// `Ad(g⁻¹)ᵀ y` without forming the 6×6 matrix: `Ad(g⁻¹)ᵀ = [[R, 0], [p̂R, R]]`.
+#[inline(always)]
 pub fn adjoint_inv_transpose_apply<S: Real>(g: &Pose<S>, y: &Vector6<S>) -> Vector6<S> {
     // Ad(g⁻¹) = [[Rᵀ, −Rᵀp̂], [0, Rᵀ]] ⇒ Ad(g⁻¹)ᵀ = [[R, 0], [p̂R, R]] (since p̂ᵀ = −p̂).
     let a = y.fixed_rows::<3>(0).into_owned();
@@ -299,6 +300,7 @@ pub fn adjoint_inv_transpose_apply<S: Real>(g: &Pose<S>, y: &Vector6<S>) -> Vect
 }
 
 /// `Ad(g)ᵀ y`, the transpose of [`adjoint_apply`]'s matrix.
+#[inline(always)]
 pub fn adjoint_transpose_apply<S: Real>(g: &Pose<S>, y: &Vector6<S>) -> Vector6<S> {
     // Ad(g)ᵀ = [[Rᵀ, 0], [−Rᵀp̂, Rᵀ]].
     let a = y.fixed_rows::<3>(0).into_owned();
@@ -307,6 +309,56 @@ pub fn adjoint_transpose_apply<S: Real>(g: &Pose<S>, y: &Vector6<S>) -> Vector6<
     let upper = rt * a;
     let lower = rt * (b - g.p.cross(&a));
     Vector6::new(upper[0], upper[1], upper[2], lower[0], lower[1], lower[2])
+}
+
+/// The four adjoint products above for a pure translation `g = (p, I)`, where they reduce to
+/// cross products: the same values as [`adjoint_apply`], [`adjoint_inv_apply`],
+/// [`adjoint_inv_transpose_apply`] and [`adjoint_transpose_apply`] with `R = I` (the products
+/// by `I` are exact), without those products. The OCP's reference `g_d` is one in the paper
+/// (`R_d = I`).
+pub mod translation {
+    use crate::scalar::Real;
+    use nalgebra::{Vector3, Vector6};
+
+    #[inline(always)]
+    fn split<S: Real>(t: &Vector6<S>) -> (Vector3<S>, Vector3<S>) {
+        (
+            t.fixed_rows::<3>(0).into_owned(),
+            t.fixed_rows::<3>(3).into_owned(),
+        )
+    }
+
+    /// `Ad(g) V = [v + p × ω; ω]`.
+    #[inline(always)]
+    pub fn adjoint_apply<S: Real>(p: &Vector3<S>, twist: &Vector6<S>) -> Vector6<S> {
+        let (v, w) = split(twist);
+        let lin = v + p.cross(&w);
+        Vector6::new(lin[0], lin[1], lin[2], w[0], w[1], w[2])
+    }
+
+    /// `Ad(g⁻¹) V = [v − p × ω; ω]`.
+    #[inline(always)]
+    pub fn adjoint_inv_apply<S: Real>(p: &Vector3<S>, twist: &Vector6<S>) -> Vector6<S> {
+        let (v, w) = split(twist);
+        let lin = v - p.cross(&w);
+        Vector6::new(lin[0], lin[1], lin[2], w[0], w[1], w[2])
+    }
+
+    /// `Ad(g⁻¹)ᵀ y = [a; p × a + b]`.
+    #[inline(always)]
+    pub fn adjoint_inv_transpose_apply<S: Real>(p: &Vector3<S>, y: &Vector6<S>) -> Vector6<S> {
+        let (a, b) = split(y);
+        let lower = p.cross(&a) + b;
+        Vector6::new(a[0], a[1], a[2], lower[0], lower[1], lower[2])
+    }
+
+    /// `Ad(g)ᵀ y = [a; b − p × a]`.
+    #[inline(always)]
+    pub fn adjoint_transpose_apply<S: Real>(p: &Vector3<S>, y: &Vector6<S>) -> Vector6<S> {
+        let (a, b) = split(y);
+        let lower = b - p.cross(&a);
+        Vector6::new(a[0], a[1], a[2], lower[0], lower[1], lower[2])
+    }
 }
 
 pub mod quat;
