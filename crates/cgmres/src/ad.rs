@@ -483,8 +483,10 @@ const RECORD_STEP: f64 = 1e-3;
 /// `None` where the hook returned `false` at every point. The recorded path
 /// ([`OcpProblem::constraints_recorded`], [`OcpProblem::constraint_vjp_recorded`] with a record
 /// from [`OcpProblem::step_recorded`]) is compared too: its values with `constraints`, its product
-/// with AD. The hand-written path is called with
-/// non-zero `gx`, `gu` so that one that overwrites instead of adding is caught. Allocates.
+/// with AD, and so is a fused pass ([`OcpProblem::stage_gradient_constrained_recorded`], at a
+/// fixed costate) with AD of the stage gradient plus `Δτ` times that of the constraints. The
+/// hand-written path is called with non-zero `gx`, `gu` so that one that overwrites instead of
+/// adding is caught. Allocates.
 pub fn check_constraint_derivatives<P: OcpProblem>(
     problem: &P,
     points: &[ConstraintPoint<'_>],
@@ -499,6 +501,9 @@ pub fn check_constraint_derivatives<P: OcpProblem>(
     let mut sx = vec![0.0; nx];
     let (mut c_plain, mut c_rec) = (vec![0.0; nc], vec![0.0; nc]);
     let mut record = P::StageRecord::default();
+    // A fixed costate for the fused pass, every entry different.
+    let lam: Vec<f64> = (0..nx).map(|k| (0.7 * k as f64 + 0.3).sin()).collect();
+    let (mut bx, mut bu) = (vec![0.0; nx], vec![0.0; nu]);
     for p in points {
         check_lengths([
             ("x", p.x.len(), nx),
@@ -535,6 +540,29 @@ pub fn check_constraint_derivatives<P: OcpProblem>(
         if problem.constraint_vjp_recorded(p.t, p.x, p.u, p.weights, &mut hx, &mut hu, &record) {
             ad.constraint_vjp(problem, p.t, p.x, p.u, p.weights, &mut ax, &mut au);
             let e = rel_err(&hx, &ax).max(rel_err(&hu, &au)).max(values_err);
+            let prev = out.unwrap_or(0.0);
+            out = Some(if e.is_nan() { f64::NAN } else { prev.max(e) });
+        }
+        // The fused pass (stage gradient and constraints in one) against AD of both:
+        // `∂s/∂x + Δτ wᵀ∂c/∂x`, `(∂s/∂u)/Δτ + wᵀ∂c/∂u`.
+        if problem.stage_gradient_constrained_recorded(
+            p.t,
+            p.x,
+            p.u,
+            RECORD_STEP,
+            &lam,
+            p.weights,
+            &mut hx,
+            &mut hu,
+            &record,
+        ) {
+            ad.stage_gradient(problem, p.t, p.x, p.u, RECORD_STEP, &lam, &mut ax, &mut au);
+            ad.constraint_vjp(problem, p.t, p.x, p.u, p.weights, &mut bx, &mut bu);
+            ax.iter_mut()
+                .zip(&bx)
+                .for_each(|(a, b)| *a += RECORD_STEP * b);
+            au.iter_mut().zip(&bu).for_each(|(a, b)| *a += b);
+            let e = rel_err(&hx, &ax).max(rel_err(&hu, &au));
             let prev = out.unwrap_or(0.0);
             out = Some(if e.is_nan() { f64::NAN } else { prev.max(e) });
         }

@@ -40,8 +40,15 @@ pub(crate) struct Constraints {
     pub barrier: Barrier,
     /// `c(t, x, u)`, then the multipliers `ν_j = d[μβ_δ(−c_j)]/dc_j`.
     c: Vec<f64>,
-    /// The centre `c⁰` of a recentred barrier ([`OcpProblem::constraint_centre`]).
+    /// The centre `c⁰` of a recentred barrier ([`OcpProblem::constraint_centre`]) as the
+    /// problem last gave it, and scratch for the next read.
     c0: Vec<f64>,
+    c0_read: Vec<f64>,
+    /// `μβ_δ(−c⁰_j)` and `ν⁰_j = `[`Barrier::derivative`]`(c⁰_j)` of that centre: the centre
+    /// changes only when the problem moves it (e.g. once per receding-horizon update), so they
+    /// are computed once per centre, not once per stage.
+    value0: Vec<f64>,
+    nu0: Vec<f64>,
     gx: Vec<f64>,
     gu: Vec<f64>,
 }
@@ -52,7 +59,10 @@ impl Constraints {
             nc,
             barrier,
             c: vec![0.0; nc],
-            c0: vec![0.0; nc],
+            c0: vec![f64::NAN; nc],
+            c0_read: vec![0.0; nc],
+            value0: vec![0.0; nc],
+            nu0: vec![0.0; nc],
             gx: vec![0.0; nx],
             gu: vec![0.0; nu],
         }
@@ -66,15 +76,68 @@ impl Constraints {
         }
         p.constraints(t, x, u, &mut self.c);
         let b = self.barrier;
-        if p.constraint_centre(&mut self.c0) {
+        if self.read_centre(p) {
             self.c
                 .iter()
                 .zip(&self.c0)
-                .map(|(&c, &c0)| b.value(c) - b.value(c0) - b.derivative(c0) * (c - c0))
+                .zip(self.value0.iter().zip(&self.nu0))
+                .map(|((&c, &c0), (&v0, &nu0))| b.value(c) - v0 - nu0 * (c - c0))
                 .sum()
         } else {
             self.c.iter().map(|&c| b.value(c)).sum()
         }
+    }
+
+    /// Reads the problem's barrier centre; `false` if it has none. When the centre moved since
+    /// the last read, its barrier values and multipliers are recomputed.
+    #[inline]
+    fn read_centre<P: OcpProblem>(&mut self, p: &P) -> bool {
+        if !p.constraint_centre(&mut self.c0_read) {
+            return false;
+        }
+        if self.c0_read != self.c0 {
+            let b = self.barrier;
+            self.c0.copy_from_slice(&self.c0_read);
+            for ((v0, nu0), &c0) in self.value0.iter_mut().zip(&mut self.nu0).zip(&self.c0) {
+                *v0 = b.value(c0);
+                *nu0 = b.derivative(c0);
+            }
+        }
+        true
+    }
+
+    /// The barrier's multipliers of one stage, `ν_j = `[`Barrier::derivative`]`(c_j)` (minus
+    /// the centre's), kept for [`Constraints::multipliers`]; `false` when every one is exactly
+    /// zero (each slack beyond an activated barrier's reach: the stage's barrier terms and their
+    /// gradient vanish).
+    #[inline]
+    pub(crate) fn stage_multipliers<P: OcpProblem>(
+        &mut self,
+        p: &P,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        record: Option<&P::StageRecord>,
+    ) -> bool {
+        match record {
+            Some(r) => p.constraints_recorded(t, x, u, &mut self.c, r),
+            None => p.constraints(t, x, u, &mut self.c),
+        }
+        for c in self.c.iter_mut() {
+            *c = self.barrier.derivative(*c);
+        }
+        if self.read_centre(p) {
+            for (c, &nu0) in self.c.iter_mut().zip(&self.nu0) {
+                *c -= nu0;
+            }
+        }
+        self.c.iter().any(|&w| w != 0.0)
+    }
+
+    /// The multipliers of the last [`Constraints::stage_multipliers`].
+    #[inline]
+    pub(crate) fn multipliers(&self) -> &[f64] {
+        &self.c
     }
 
     /// Adds the barrier terms of one stage to its gradients: with `ν_j = `
@@ -95,21 +158,29 @@ impl Constraints {
         gu: &mut [f64],
         record: Option<&P::StageRecord>,
     ) {
-        if self.nc == 0 {
+        if self.nc == 0 || !self.stage_multipliers(p, t, x, u, record) {
             return;
         }
-        match record {
-            Some(r) => p.constraints_recorded(t, x, u, &mut self.c, r),
-            None => p.constraints(t, x, u, &mut self.c),
-        }
-        for c in self.c.iter_mut() {
-            *c = self.barrier.derivative(*c);
-        }
-        if p.constraint_centre(&mut self.c0) {
-            for (c, &c0) in self.c.iter_mut().zip(&self.c0) {
-                *c -= self.barrier.derivative(c0);
-            }
-        }
+        self.add_multiplied(p, ad, t, x, u, dt, gx, gu, record);
+    }
+
+    /// The second half of [`Constraints::add_stage`]: `gx += Δτ Σ_j ν_j (∂c_j/∂x)ᵀ`,
+    /// `gu += Σ_j ν_j (∂c_j/∂u)ᵀ` with the multipliers of the last
+    /// [`Constraints::stage_multipliers`].
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    pub(crate) fn add_multiplied<P: OcpProblem>(
+        &mut self,
+        p: &P,
+        ad: &mut AdScratch,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        dt: f64,
+        gx: &mut [f64],
+        gu: &mut [f64],
+        record: Option<&P::StageRecord>,
+    ) {
         constraint_vjp(p, ad, t, x, u, &self.c, &mut self.gx, &mut self.gu, record);
         if dt != 0.0 {
             for (g, &a) in gx.iter_mut().zip(&self.gx) {

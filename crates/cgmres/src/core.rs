@@ -50,7 +50,8 @@ pub(crate) fn add_bound_terms(bounds: &[InputBound], nu: usize, z: &[f64], f: &m
 }
 
 /// One stage's `∂s/∂x` and `(∂s/∂u)/Δτ` of the effective stage `l̃` (barrier terms
-/// included): the stage gradient (hand-written or AD), then the constraints' share.
+/// included): the stage gradient (hand-written or AD), then the constraints' share — or both in
+/// the problem's fused pass.
 #[allow(clippy::too_many_arguments)]
 #[inline]
 fn stage_gradients<P: OcpProblem>(
@@ -66,8 +67,36 @@ fn stage_gradients<P: OcpProblem>(
     gu: &mut [f64],
     record: Option<&P::StageRecord>,
 ) {
-    stage_gradient(p, ad, t, x, u, dt, lam, gx, gu, record);
-    cons.add_stage(p, ad, t, x, u, dt, gx, gu, record);
+    match record {
+        // With a record: the multipliers first, then one fused reverse pass where the problem
+        // has one (`stage_gradient_constrained_recorded`).
+        Some(r) if cons.nc > 0 && dt > 0.0 => {
+            let active = cons.stage_multipliers(p, t, x, u, record);
+            if active
+                && p.stage_gradient_constrained_recorded(
+                    t,
+                    x,
+                    u,
+                    dt,
+                    lam,
+                    cons.multipliers(),
+                    gx,
+                    gu,
+                    r,
+                )
+            {
+                return;
+            }
+            stage_gradient(p, ad, t, x, u, dt, lam, gx, gu, record);
+            if active {
+                cons.add_multiplied(p, ad, t, x, u, dt, gx, gu, record);
+            }
+        }
+        _ => {
+            stage_gradient(p, ad, t, x, u, dt, lam, gx, gu, record);
+            cons.add_stage(p, ad, t, x, u, dt, gx, gu, record);
+        }
+    }
 }
 
 impl<P: OcpProblem> Core<P> {

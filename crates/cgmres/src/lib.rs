@@ -46,7 +46,12 @@
 //! - `J_d` gains `Σ_i μ Σ_j β_δ(−c_j) Δτ`;
 //! - the costate `λ_i` gains `Δτ Σ_j ν_j (∂c_j/∂x)ᵀ`, `F_i` gains `Σ_j ν_j (∂c_j/∂u)ᵀ`
 //!   (vector–Jacobian products from [`OcpProblem::constraint_vjp`] or forward-mode AD; check a
-//!   hand-written one with [`check_constraint_derivatives`]).
+//!   hand-written one with [`check_constraint_derivatives`]). A problem that can fold the
+//!   constraints into its stage gradient's reverse pass provides
+//!   [`OcpProblem::stage_gradient_constrained_recorded`], and the sweep makes one call instead
+//!   of two. The centre's multipliers are computed once per centre, and a stage whose
+//!   multipliers are all exactly zero (every slack beyond an activated barrier's reach) skips
+//!   the constraints' product.
 //!
 //! Why: the OCP stays a smooth unconstrained minimisation of a cost, so `Δτ F = ∇_U J_d` still
 //! holds, the continuation stays smooth, and the globalised initial solve below works on

@@ -271,6 +271,29 @@ pub trait OcpProblem {
         self.constraint_vjp(t, x, u, w, gx, gu)
     }
 
+    /// [`stage_gradient_recorded`](OcpProblem::stage_gradient_recorded) with the stage
+    /// constraints' weighted gradient folded into the same reverse pass:
+    /// `grad_x = ∂s/∂x + Δτ Σ_j w_j ∂c_j/∂x`, `grad_u = (∂s/∂u)/Δτ + Σ_j w_j ∂c_j/∂u`, with the
+    /// barrier's multipliers `w` (length `constraint_dim()`, not all zero) — what
+    /// `stage_gradient_recorded` plus `Δτ`·[`constraint_vjp_recorded`](OcpProblem::constraint_vjp_recorded)
+    /// give, to round-off, in one pass. Called only with `Δτ > 0`. `false` if not provided (the
+    /// default): the solver then makes the two calls.
+    #[allow(clippy::too_many_arguments)]
+    fn stage_gradient_constrained_recorded(
+        &self,
+        _t: f64,
+        _x: &[f64],
+        _u: &[f64],
+        _dt: f64,
+        _lambda_next: &[f64],
+        _w: &[f64],
+        _grad_x: &mut [f64],
+        _grad_u: &mut [f64],
+        _record: &Self::StageRecord,
+    ) -> bool {
+        false
+    }
+
     /// Input bounds (read once, at solver construction). Default: none.
     fn input_bounds(&self) -> Vec<InputBound> {
         Vec::new()

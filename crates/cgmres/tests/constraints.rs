@@ -830,3 +830,136 @@ fn closed_loop(shooting: cgmres::Shooting) {
     // At |v| ≤ 0.5 the position cannot return from 1 within 2 s: x(2) ≈ 0.2.
     assert!(x[0].abs() < 0.25, "regulated: {x:?}");
 }
+
+/// The double integrator with a fused stage-and-constraints reverse pass
+/// ([`OcpProblem::stage_gradient_constrained_recorded`]), written by hand; every other method is
+/// the plain problem's. Counts the fused calls.
+struct Fused {
+    inner: DoubleIntegrator,
+    calls: std::sync::atomic::AtomicUsize,
+}
+
+impl OcpProblem for Fused {
+    type StageRecord = ();
+    fn state_dim(&self) -> usize {
+        2
+    }
+    fn input_dim(&self) -> usize {
+        1
+    }
+    fn dynamics<S: Real>(&self, t: S, x: &[S], u: &[S], dx: &mut [S]) {
+        self.inner.dynamics(t, x, u, dx)
+    }
+    fn stage_cost<S: Real>(&self, t: S, x: &[S], u: &[S]) -> S {
+        self.inner.stage_cost(t, x, u)
+    }
+    fn terminal_cost<S: Real>(&self, t: S, x: &[S]) -> S {
+        self.inner.terminal_cost(t, x)
+    }
+    fn constraint_dim(&self) -> usize {
+        3
+    }
+    fn constraints<S: Real>(&self, t: S, x: &[S], u: &[S], c: &mut [S]) {
+        self.inner.constraints(t, x, u, c)
+    }
+    fn barrier(&self) -> Barrier {
+        self.inner.barrier
+    }
+    fn constraint_vjp(
+        &self,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        w: &[f64],
+        gx: &mut [f64],
+        gu: &mut [f64],
+    ) -> bool {
+        self.inner.constraint_vjp(t, x, u, w, gx, gu)
+    }
+    /// `s = λᵀ(x + f Δτ) + l Δτ` with `f = (v, u)`, plus `Δτ wᵀc`.
+    fn stage_gradient_constrained_recorded(
+        &self,
+        _t: f64,
+        x: &[f64],
+        u: &[f64],
+        dt: f64,
+        lam: &[f64],
+        w: &[f64],
+        gx: &mut [f64],
+        gu: &mut [f64],
+        _record: &(),
+    ) -> bool {
+        self.calls
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        gx[0] = lam[0] + 2.0 * Q[0] * x[0] * dt;
+        gx[1] = lam[1] + lam[0] * dt + 2.0 * Q[1] * x[1] * dt - w[2] * dt;
+        gu[0] = lam[1] + 2.0 * R * u[0] + w[0] - w[1];
+        true
+    }
+}
+
+#[test]
+fn a_fused_stage_and_constraint_pass_gives_the_same_updates() {
+    let b = Barrier {
+        weight: 1e-2,
+        relaxation: 1e-3,
+        activation: f64::INFINITY,
+    };
+    let plain = DoubleIntegrator {
+        barrier: b,
+        hand: true,
+    };
+    let fused = Fused {
+        inner: plain,
+        calls: Default::default(),
+    };
+    // The fused pass agrees with AD of the stage plus Δτ times AD of the constraints.
+    let (x, u, w) = ([0.3, -0.4], [0.7], [0.2, 0.05, 1.3]);
+    let points = [ConstraintPoint {
+        t: 0.0,
+        x: &x,
+        u: &u,
+        weights: &w,
+    }];
+    let e = check_constraint_derivatives(&fused, &points)
+        .unwrap()
+        .unwrap();
+    assert!(e < 1e-13, "fused pass against AD: {e:e}");
+    for shooting in [cgmres::Shooting::Single, cgmres::Shooting::Multiple] {
+        let st = Settings {
+            sampling_period: 1e-3,
+            shooting,
+            ..settings(N, T, 1e-6)
+        };
+        let mut a = Cgmres::new(plain, st.clone()).unwrap();
+        let mut f = Cgmres::new(
+            Fused {
+                inner: plain,
+                calls: Default::default(),
+            },
+            st,
+        )
+        .unwrap();
+        a.solve_to_convergence(0.0, &X0, 1e-10, 100).unwrap();
+        f.solve_to_convergence(0.0, &X0, 1e-10, 100).unwrap();
+        let mut x = X0;
+        let (mut worst, mut worst_f): (f64, f64) = (0.0, 0.0);
+        for k in 0..500 {
+            let t = k as f64 * 1e-3;
+            let ra = a.update(t, &x).unwrap();
+            let rf = f.update(t, &x).unwrap();
+            worst = worst.max(max_abs_diff(a.solution(), f.solution()));
+            worst_f = worst_f.max((ra.residual_norm - rf.residual_norm).abs());
+            let u = a.optimal_input()[0];
+            x = [x[0] + x[1] * 1e-3, x[1] + u * 1e-3];
+        }
+        let calls = f.problem().calls.load(std::sync::atomic::Ordering::Relaxed);
+        eprintln!(
+            "{shooting:?}: largest difference over 500 updates in U {worst:e}, in ‖F‖ \
+             {worst_f:e}; {calls} fused calls"
+        );
+        assert!(calls > 0, "the fused pass was not used");
+        assert!(worst < 1e-10, "{shooting:?}: U differs by {worst:e}");
+        assert!(worst_f < 1e-9, "{shooting:?}: ‖F‖ differs by {worst_f:e}");
+    }
+}

@@ -8,10 +8,19 @@ use pvfc::control::ControllerKind;
 use pvfc::scenario::Scenario;
 
 fn assert_pinned(name: &str, (j_i, q): (f64, &[f64]), tol: f64) {
-    let setup = Scenario::load(name)
-        .expect("embedded scenario")
-        .build()
-        .expect("valid");
+    assert_pinned_with(name, |_| {}, (j_i, q), tol);
+}
+
+/// [`assert_pinned`] with the scenario edited first.
+fn assert_pinned_with(
+    name: &str,
+    edit: impl FnOnce(&mut Scenario),
+    (j_i, q): (f64, &[f64]),
+    tol: f64,
+) {
+    let mut scenario = Scenario::load(name).expect("embedded scenario");
+    edit(&mut scenario);
+    let setup = scenario.build().expect("valid");
     let (run, _) = setup.run(ControllerKind::Rhc).expect("runs");
     let last = run.stats.last.as_ref().expect("records");
     let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
@@ -38,14 +47,26 @@ const PAPER_SIM_LIMITS: (f64, &[f64]) = (
     &[0.8134222285016028, -1.3220397573495206],
 );
 const PUMA_3D: (f64, &[f64]) = (
-    0.08211286398680917,
+    0.08217060229763931,
     &[
-        -0.2811999850023129,
-        0.8071000045091196,
-        -3.3547999817302707,
-        0.16640055941073173,
-        0.5164992061005361,
-        0.19779935164098292,
+        -0.2811999810441151,
+        0.8071000054862376,
+        -3.354799982581263,
+        0.1664005662609386,
+        0.516499206874986,
+        0.1977993474612513,
+    ],
+);
+/// puma-3d with `[rhc.constraints] enabled = false` (the joint limits left to the plant).
+const PUMA_3D_WITHOUT_CONSTRAINTS: (f64, &[f64]) = (
+    0.07464799687305415,
+    &[
+        -0.2811999874015261,
+        0.8070999838133438,
+        -3.3547999674464757,
+        0.16640049161010187,
+        0.5164992398051502,
+        0.19779940712615313,
     ],
 );
 
@@ -62,7 +83,22 @@ fn paper_sim_limits_closed_loop_is_pinned() {
     assert_pinned("paper-sim-limits", PAPER_SIM_LIMITS, 1e-2);
 }
 
+/// Not to 1e-9, like paper-sim-limits: with its limits in the OCP this closed loop amplifies
+/// round-off too (measured: ζ changed by 1e-12 relative moves J_I by 5.2e-4 relative, by 1e-9
+/// by 1.5e-4; the constraints' reverse pass fused into the stage gradient, the same derivative
+/// to 7e-15, by 7.0e-4). The same arm without the constraints is pinned to 1e-9 below (there ζ
+/// changed by 1e-9 moves J_I by 3e-11).
 #[test]
 fn puma_3d_closed_loop_is_pinned() {
-    assert_pinned("puma-3d", PUMA_3D, 1e-9);
+    assert_pinned("puma-3d", PUMA_3D, 1e-2);
+}
+
+#[test]
+fn puma_3d_without_constraints_is_pinned() {
+    assert_pinned_with(
+        "puma-3d",
+        |s| s.rhc.constraints.enabled = false,
+        PUMA_3D_WITHOUT_CONSTRAINTS,
+        1e-9,
+    );
 }

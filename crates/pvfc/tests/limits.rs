@@ -221,11 +221,12 @@ fn the_first_update_commands_no_torque_kick() {
 }
 
 /// The fast model's constraints and their hand-written vector–Jacobian product against forward-
-/// mode AD of the same constraint functions: the planar arm, the UR5 (torque, speed, position)
-/// and the 7-joint Panda.
+/// mode AD of the same constraint functions: the planar arm, the UR5 (torque, speed, position),
+/// the PUMA 560 (torque, position) and the 7-joint Panda; the fused stage-and-constraints pass
+/// too (`cgmres::check_constraint_derivatives`).
 #[test]
 fn constraint_derivatives_match_automatic_differentiation() {
-    for name in ["paper-sim-limits", "ur5-3d"] {
+    for name in ["paper-sim-limits", "ur5-3d", "puma-3d"] {
         let setup = Scenario::load(name)
             .expect("embedded")
             .build()

@@ -307,6 +307,27 @@ impl<A: FixedArm<N>, const N: usize> Default for StageRecord<A, N> {
     }
 }
 
+/// What the constraints' share of a stage's reverse pass needs besides the forward quantities:
+/// the limits, the stage state (for `q̇_d⁻`), the weights `w_j` and, with torque limits, the
+/// tape of the predicted torque's `C(q, q̇) d` pass (used as scratch).
+struct ConstraintSeeds<'a, A: FixedArm<N>, const N: usize> {
+    lim: &'a OcpLimits,
+    x: &'a [f64],
+    w: &'a [f64],
+    torque_tape: Option<&'a mut A::Tape<f64>>,
+}
+
+/// The constraints' adjoints on `q`, `q̇`, `ξ`, `d`, `q̇_d⁻` and the torque `τ`
+/// ([`VisualServoModel::constraint_adjoint`]).
+struct ConstraintAdjoint<const N: usize> {
+    b_q: SVector<f64, N>,
+    b_dq: SVector<f64, N>,
+    b_xi: SVector<f64, N>,
+    b_d: SVector<f64, N>,
+    b_delay: SVector<f64, N>,
+    b_tau: SVector<f64, N>,
+}
+
 impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
     /// The OCP for this arm, reference `g_d` and weights (checked by the caller: R has N + 12
     /// entries).
@@ -529,6 +550,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         u: &[f64],
         dt: f64,
         lam: &[f64],
+        constraints: Option<ConstraintSeeds<'_, A, N>>,
         gx: &mut [f64],
         gu: &mut [f64],
     ) {
@@ -576,9 +598,23 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         let mut b_q = -sq;
         b_dq -= sv;
         b_xi -= sw;
+        // The constraints' share (the fused pass), seeded with Δτ w_j; the torque's u_ξ and
+        // J_bᵀβ terms join r's through the adjoint of u_ξ.
+        let mut b_u_xi = b_r;
+        let mut b_d_constraints = SVector::<f64, N>::zeros();
+        let mut b_delay = SVector::<f64, N>::zeros();
+        if let Some(seeds) = constraints {
+            let ca = self.constraint_adjoint(f, seeds, dt);
+            b_q += ca.b_q;
+            b_dq += ca.b_dq;
+            b_xi += ca.b_xi;
+            b_u_xi += ca.b_tau;
+            b_d_constraints = ca.b_d;
+            b_delay = ca.b_delay;
+        }
         // J_bᵀ β with β = Ad(g_d⁻¹)ᵀ e_c.
-        let b_beta = f.jb * b_r;
-        b_j += f.beta_ec * b_r.transpose();
+        let b_beta = f.jb * b_u_xi;
+        b_j += f.beta_ec * b_u_xi.transpose();
         let b_ec = self.ad_gd_inv(&self.g_d, &b_beta);
         b_pc += Vector3::new(b_ec[0], b_ec[1], b_ec[2]);
         quat::rotation_error_vjp(
@@ -590,7 +626,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         // q̇ = ξ + d, d = J_b† a, a = Ad(g_d) u_c; with limits d is also the next q̇_d⁻.
         b_xi += b_dq;
         let b_d = if self.limits.is_some() {
-            b_dq + Self::previous_reference(lam)
+            b_dq + Self::previous_reference(lam) + b_d_constraints
         } else {
             b_dq
         };
@@ -616,14 +652,14 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         }
         .write(gx);
         if self.limits.is_some() {
-            // q̇_d⁻ enters only the constraints (their share is added by the solver).
-            gx[Self::DELAY..Self::DELAY + N].fill(0.0);
+            // q̇_d⁻ enters only the constraints.
+            gx[Self::DELAY..Self::DELAY + N].copy_from_slice(b_delay.as_slice());
         }
         // (∂s/∂u)/Δτ = b_u/Δτ + 2 R u, written once (writing b_u and reading it back stalls on
         // the narrow stores).
         let inv_dt = 1.0 / dt;
         let parts: [&[f64]; 4] = [
-            b_r.as_slice(),
+            b_u_xi.as_slice(),
             b_uc.as_slice(),
             b_ue_v.as_slice(),
             b_ue_w.as_slice(),
@@ -735,7 +771,50 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
             return false;
         };
         let mut tape = f.tape.clone();
-        self.gradient_from(f, &mut tape, &record.pose_exps, u, dt, lam, gx, gu);
+        self.gradient_from(f, &mut tape, &record.pose_exps, u, dt, lam, None, gx, gu);
+        true
+    }
+
+    /// The stage gradient and the constraints' `Δτ Σ_j w_j ∇c_j` in one reverse pass: the
+    /// constraints' seeds join the stage's adjoints before the shared tail (`q̇ = ξ + d`,
+    /// `d = J_b† a`, `J_b`, `Ad(g_d⁻¹)ᵀ e_c`), which then runs once.
+    fn stage_gradient_constrained_recorded(
+        &self,
+        _t: f64,
+        x: &[f64],
+        u: &[f64],
+        dt: f64,
+        lam: &[f64],
+        w: &[f64],
+        gx: &mut [f64],
+        gu: &mut [f64],
+        record: &StageRecord<A, N>,
+    ) -> bool {
+        let (Some(lim), Some(f)) = (&self.limits, &record.forward) else {
+            return false;
+        };
+        let mut torque_tape = record.torque.as_ref().map(|t| t.1.clone());
+        if dt <= 0.0 || (lim.has_torque && torque_tape.is_none()) {
+            return false;
+        }
+        let mut tape = f.tape.clone();
+        let seeds = ConstraintSeeds {
+            lim,
+            x,
+            w,
+            torque_tape: torque_tape.as_mut(),
+        };
+        self.gradient_from(
+            f,
+            &mut tape,
+            &record.pose_exps,
+            u,
+            dt,
+            lam,
+            Some(seeds),
+            gx,
+            gu,
+        );
         true
     }
 
@@ -772,7 +851,13 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
             return false;
         };
         let mut tape = record.torque.as_ref().map(|t| t.1.clone());
-        self.constraint_vjp_from(f, tape.as_mut(), x, lim, w, gx, gu);
+        let seeds = ConstraintSeeds {
+            lim,
+            x,
+            w,
+            torque_tape: tape.as_mut(),
+        };
+        self.constraint_vjp_from(f, seeds, gx, gu);
         true
     }
 
@@ -824,7 +909,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         };
         let mut tape = f.tape.clone();
         let exps = pose_exponentials(&Self::pose_motions(&f), dt);
-        self.gradient_from(&f, &mut tape, &exps, u, dt, lam, gx, gu);
+        self.gradient_from(&f, &mut tape, &exps, u, dt, lam, None, gx, gu);
         true
     }
 
@@ -906,91 +991,115 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let mut tape = lim
             .has_torque
             .then(|| self.arm.coriolis_pass(&f.kin, &f.dq, &f.d).1);
-        self.constraint_vjp_from(&f, tape.as_mut(), x, lim, w, gx, gu);
+        let seeds = ConstraintSeeds {
+            lim,
+            x,
+            w,
+            torque_tape: tape.as_mut(),
+        };
+        self.constraint_vjp_from(&f, seeds, gx, gu);
         true
     }
 }
 
 impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
-    /// Hand-written `Σ_j w_j ∇c_j` from a stage's forward quantities, added to `gx`, `gu`: the
-    /// torque's reverse pass (`tape`: that of the torque's `C(q, q̇) d` pass, required with
-    /// torque limits, used as scratch), then `q̇ = ξ + d` and `d = J_b† a` as in the stage
-    /// gradient.
-    #[allow(clippy::too_many_arguments)]
+    /// The constraints' adjoints `scale · Σ_j w_j ∇c_j` up to the shared tail of the reverse
+    /// pass: their seeds on `q`, `q̇`, `ξ` (the start speed `ξ + q̇_d⁻`), `q̇_d⁻` and the torque,
+    /// and the torque's reverse pass (`τ = J_bᵀβ + u_ξ + M a_d + C(q, q̇) d + g`,
+    /// `a_d = (d − q̇_d⁻)/Δτ_s`) into `q`, `q̇`, `d` and `q̇_d⁻`. The torque's `u_ξ` and `J_bᵀβ`
+    /// terms are left to the caller (`b_tau`).
+    #[inline(always)]
+    fn constraint_adjoint(
+        &self,
+        f: &Forward<A, f64, N>,
+        seeds: ConstraintSeeds<'_, A, N>,
+        scale: f64,
+    ) -> ConstraintAdjoint<N> {
+        let ConstraintSeeds {
+            lim,
+            x,
+            w,
+            torque_tape,
+        } = seeds;
+        let mut ca = ConstraintAdjoint {
+            b_q: SVector::zeros(),
+            b_dq: SVector::zeros(),
+            b_xi: SVector::zeros(),
+            b_d: SVector::zeros(),
+            b_delay: SVector::zeros(),
+            b_tau: SVector::zeros(),
+        };
+        for (con, &wj) in lim.constraints.iter().zip(w) {
+            let g = scale * wj * con.k;
+            match con.quantity {
+                Quantity::Torque => ca.b_tau[con.joint] += g,
+                Quantity::Velocity => ca.b_dq[con.joint] += g,
+                // ξ + q̇_d⁻.
+                Quantity::StartVelocity => {
+                    ca.b_xi[con.joint] += g;
+                    ca.b_delay[con.joint] += g;
+                }
+                Quantity::Position => ca.b_q[con.joint] += g,
+            }
+        }
+        if lim.has_torque {
+            let a_d = (f.d - Self::previous_reference(x)) / lim.step;
+            let tape = torque_tape.expect("the torque pass's tape with torque limits");
+            let (sq, sv, sw) = self
+                .arm
+                .dynamics_vjp(&f.kin, tape, &f.dq, &f.d, &a_d, &ca.b_tau);
+            ca.b_q += sq;
+            ca.b_dq += sv;
+            let mb = self.arm.inertia(&f.kin) * ca.b_tau / lim.step;
+            ca.b_d += sw + mb;
+            ca.b_delay -= mb;
+        }
+        ca
+    }
+
+    /// Hand-written `Σ_j w_j ∇c_j` from a stage's forward quantities, added to `gx`, `gu`
+    /// ([`Self::constraint_adjoint`], then `u_ξ`, `J_bᵀβ`, `q̇ = ξ + d` and `d = J_b† a` as in the
+    /// stage gradient). The solver's fused path does the same inside the stage gradient.
     fn constraint_vjp_from(
         &self,
         f: &Forward<A, f64, N>,
-        tape: Option<&mut A::Tape<f64>>,
-        x: &[f64],
-        lim: &OcpLimits,
-        w: &[f64],
+        seeds: ConstraintSeeds<'_, A, N>,
         gx: &mut [f64],
         gu: &mut [f64],
     ) {
-        let mut b_tau = SVector::<f64, N>::zeros();
-        let mut b_dq = SVector::<f64, N>::zeros();
-        let mut b_q = SVector::<f64, N>::zeros();
-        let mut b_xi_start = SVector::<f64, N>::zeros();
-        for (con, &wj) in lim.constraints.iter().zip(w) {
-            let g = wj * con.k;
-            match con.quantity {
-                Quantity::Torque => b_tau[con.joint] += g,
-                Quantity::Velocity => b_dq[con.joint] += g,
-                Quantity::StartVelocity => {
-                    // ξ + q̇_d⁻.
-                    b_xi_start[con.joint] += g;
-                }
-                Quantity::Position => b_q[con.joint] += g,
-            }
-        }
-        let mut b_xi = SVector::<f64, N>::zeros();
-        let mut b_d = SVector::<f64, N>::zeros();
-        let mut b_j = SMatrix::<f64, 6, N>::zeros();
+        let has_torque = seeds.lim.has_torque;
+        let ca = self.constraint_adjoint(f, seeds, 1.0);
+        let l = super::layout::Layout::new(N);
         for i in 0..N {
-            gx[Self::DELAY + i] += b_xi_start[i];
+            gx[Self::DELAY + i] += ca.b_delay[i];
         }
-        if lim.has_torque {
-            // τ = J_bᵀβ + u_ξ + M a_d + C(q, q̇) d + g, a_d = (d − q̇_d⁻)/Δτ.
-            let a_d = (f.d - Self::previous_reference(x)) / lim.step;
-            let tape = tape.expect("the torque pass's tape with torque limits");
-            let (sq, sv, sw) = self
-                .arm
-                .dynamics_vjp(&f.kin, tape, &f.dq, &f.d, &a_d, &b_tau);
-            b_q += sq;
-            b_dq += sv;
-            b_d += sw;
-            let mb = self.arm.inertia(&f.kin) * b_tau / lim.step;
-            b_d += mb;
-            for i in 0..N {
-                gx[Self::DELAY + i] -= mb[i];
-            }
-            b_j += f.beta_ec * b_tau.transpose();
-            let b_ec = self.ad_gd_inv(&self.g_d, &(f.jb * b_tau));
+        let mut b_j = SMatrix::<f64, 6, N>::zeros();
+        if has_torque {
+            b_j += f.beta_ec * ca.b_tau.transpose();
+            let b_ec = self.ad_gd_inv(&self.g_d, &(f.jb * ca.b_tau));
             let mut b_qc = [0.0; 4];
             quat::rotation_error_vjp(
                 &f.x.quat_ec,
                 &Vector3::new(b_ec[3], b_ec[4], b_ec[5]),
                 &mut b_qc,
             );
-            let l = super::layout::Layout::new(N);
             for (g, b) in gx[l.p_ec()].iter_mut().zip(b_ec.iter()) {
                 *g += b;
             }
             for (g, b) in gx[l.quat_ec()].iter_mut().zip(&b_qc) {
                 *g += b;
             }
-            for (g, b) in gu[l.u_xi()].iter_mut().zip(b_tau.iter()) {
+            for (g, b) in gu[l.u_xi()].iter_mut().zip(ca.b_tau.iter()) {
                 *g += b;
             }
         }
         // q̇ = ξ + d; d = J_b† a, a = Ad(g_d) u_c.
-        b_xi += b_dq + b_xi_start;
-        b_d += b_dq;
+        let b_xi = ca.b_dq + ca.b_xi;
+        let b_d = ca.b_d + ca.b_dq;
         let (b_j_pinv, b_a) = f.pinv.vjp(&f.jb, &f.a, &f.d, &b_d);
         b_j += b_j_pinv;
         let b_uc = self.ad_gd_t(&self.g_d, &b_a);
-        b_q += self.arm.jacobian_vjp(&f.kin, &f.jb, &b_j);
-        let l = super::layout::Layout::new(N);
+        let b_q = ca.b_q + self.arm.jacobian_vjp(&f.kin, &f.jb, &b_j);
         for (g, b) in gx[l.q()].iter_mut().zip(b_q.iter()) {
             *g += b;
         }
