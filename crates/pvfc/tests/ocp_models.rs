@@ -329,8 +329,8 @@ fn arm_vjps_match_ad<A: FixedArm<N>, const N: usize>(name: &str, arm: &A) {
         );
         let bj = nalgebra::SMatrix::<f64, 6, N>::from_fn(|_, _| rng.random_range(-1.0..1.0));
         let k = arm.kinematics(&q);
-        let (_, mut tape) = arm.coriolis_pass(&k, &v, &w);
-        let (gq, gv, gw) = arm.dynamics_vjp(&k, &mut tape, &v, &w, &a, &b);
+        let (_, tape) = arm.coriolis_pass(&k, &v, &w);
+        let (gq, gv, gw) = arm.dynamics_vjp(&k, &tape, &v, &w, &a, &b);
         let jq = arm.jacobian_vjp(&k, &arm.hand_jacobian(&k), &bj);
         // Directional derivatives along random directions (dq, dv, dw), by one dual number.
         let (dq, dv, dw) = (r(&mut rng), r(&mut rng), r(&mut rng));

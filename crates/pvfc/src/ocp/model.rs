@@ -274,6 +274,8 @@ struct Forward<A: FixedArm<N>, S: Real, const N: usize> {
     u: Input<S, N>,
     kin: A::Kinematics<S>,
     jb: SMatrix<S, 6, N>,
+    /// `M(q)`, for the predicted torque and its reverse pass.
+    mass: SMatrix<S, N, N>,
     /// Tape of the `C(q, q̇)ξ` pass.
     tape: A::Tape<S>,
     m: Spd<S, N>,
@@ -401,7 +403,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         let (c_d, tape) = self.arm.coriolis_pass(&f.kin, &f.dq, &f.d);
         let g = SVector::<S, N>::from_iterator(lim.gravity.iter().map(|v| c::<S>(*v)));
         (
-            f.jb.transpose() * f.beta_ec + f.u.u_xi + self.arm.inertia(&f.kin) * a_d + c_d + g,
+            f.jb.transpose() * f.beta_ec + f.u.u_xi + f.mass * a_d + c_d + g,
             tape,
         )
     }
@@ -485,7 +487,8 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         let u = Input::<S, N>::read(u);
         let kin = self.arm.kinematics(&x.q);
         let jb = self.arm.hand_jacobian(&kin);
-        let m = Spd::factor(self.arm.inertia(&kin))?;
+        let mass = self.arm.inertia(&kin);
+        let m = Spd::factor(mass)?;
         // q̇ = ξ + J_b† Ad(g_d) u_c.
         let g_d: Pose<S> = self.g_d.lift();
         let a = self.ad_gd(&g_d, &u.u_c);
@@ -504,6 +507,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
             u,
             kin,
             jb,
+            mass,
             tape,
             m,
             pinv,
@@ -517,14 +521,13 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
     }
 
     /// The reverse pass of a stage (module docs): `∂s/∂x` and `(∂s/∂u)/Δτ` of
-    /// `s = λ⁺ᵀΦ(x, u) + l(x, u)Δτ` from its forward quantities `f` and the tape of its
-    /// `C(q, q̇)ξ` pass (used as scratch).
+    /// `s = λ⁺ᵀΦ(x, u) + l(x, u)Δτ` from its forward quantities `f` (with the tape of its
+    /// `C(q, q̇)ξ` pass).
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn gradient_from(
         &self,
         f: &Forward<A, f64, N>,
-        tape: &mut A::Tape<f64>,
         exps: &[PoseExp<f64>; 2],
         u: &[f64],
         dt: f64,
@@ -572,7 +575,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         let b_r = f.m.solve(&(l.xi * dt));
         let (sq, sv, sw) = self
             .arm
-            .dynamics_vjp(&f.kin, tape, &f.dq, &f.x.xi, &f.dxi, &b_r);
+            .dynamics_vjp(&f.kin, &f.tape, &f.dq, &f.x.xi, &f.dxi, &b_r);
         let mut b_q = -sq;
         b_dq -= sv;
         b_xi -= sw;
@@ -734,8 +737,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let Some(f) = &record.forward else {
             return false;
         };
-        let mut tape = f.tape.clone();
-        self.gradient_from(f, &mut tape, &record.pose_exps, u, dt, lam, gx, gu);
+        self.gradient_from(f, &record.pose_exps, u, dt, lam, gx, gu);
         true
     }
 
@@ -771,8 +773,8 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let Some(f) = &record.forward else {
             return false;
         };
-        let mut tape = record.torque.as_ref().map(|t| t.1.clone());
-        self.constraint_vjp_from(f, tape.as_mut(), x, lim, w, gx, gu);
+        let tape = record.torque.as_ref().map(|t| &t.1);
+        self.constraint_vjp_from(f, tape, x, lim, w, gx, gu);
         true
     }
 
@@ -822,9 +824,8 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let Some(f) = self.forward(x, u) else {
             return false;
         };
-        let mut tape = f.tape.clone();
         let exps = pose_exponentials(&Self::pose_motions(&f), dt);
-        self.gradient_from(&f, &mut tape, &exps, u, dt, lam, gx, gu);
+        self.gradient_from(&f, &exps, u, dt, lam, gx, gu);
         true
     }
 
@@ -903,10 +904,10 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let Some(f) = self.forward(x, u) else {
             return false;
         };
-        let mut tape = lim
+        let tape = lim
             .has_torque
             .then(|| self.arm.coriolis_pass(&f.kin, &f.dq, &f.d).1);
-        self.constraint_vjp_from(&f, tape.as_mut(), x, lim, w, gx, gu);
+        self.constraint_vjp_from(&f, tape.as_ref(), x, lim, w, gx, gu);
         true
     }
 }
@@ -914,13 +915,13 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
 impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
     /// Hand-written `Σ_j w_j ∇c_j` from a stage's forward quantities, added to `gx`, `gu`: the
     /// torque's reverse pass (`tape`: that of the torque's `C(q, q̇) d` pass, required with
-    /// torque limits, used as scratch), then `q̇ = ξ + d` and `d = J_b† a` as in the stage
+    /// torque limits), then `q̇ = ξ + d` and `d = J_b† a` as in the stage
     /// gradient.
     #[allow(clippy::too_many_arguments)]
     fn constraint_vjp_from(
         &self,
         f: &Forward<A, f64, N>,
-        tape: Option<&mut A::Tape<f64>>,
+        tape: Option<&A::Tape<f64>>,
         x: &[f64],
         lim: &OcpLimits,
         w: &[f64],
@@ -959,7 +960,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
             b_q += sq;
             b_dq += sv;
             b_d += sw;
-            let mb = self.arm.inertia(&f.kin) * b_tau / lim.step;
+            let mb = f.mass * b_tau / lim.step;
             b_d += mb;
             for i in 0..N {
                 gx[Self::DELAY + i] -= mb[i];

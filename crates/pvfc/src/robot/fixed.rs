@@ -36,13 +36,12 @@ pub trait FixedArm<const N: usize>: Clone + Send + Sync + std::fmt::Debug {
     fn kinetic<S: Real>(&self, k: &Self::Kinematics<S>, xi: &SVector<S, N>) -> S;
 
     /// The gradient `(∂σ/∂q, ∂σ/∂v, ∂σ/∂w)` of `σ = bᵀ (M(q) a + C(q, v) w)` at the point of a
-    /// [`FixedArm::coriolis_pass`] pass with this `v`, `w` (its `tape`, which the call may
-    /// reuse as scratch).
+    /// [`FixedArm::coriolis_pass`] pass with this `v`, `w` (its `tape`).
     #[allow(clippy::type_complexity)]
     fn dynamics_vjp(
         &self,
         k: &Self::Kinematics<f64>,
-        tape: &mut Self::Tape<f64>,
+        tape: &Self::Tape<f64>,
         v: &SVector<f64, N>,
         w: &SVector<f64, N>,
         a: &SVector<f64, N>,

@@ -200,7 +200,7 @@ impl FixedArm<2> for Planar2 {
     fn dynamics_vjp(
         &self,
         k: &PlanarKinematics<f64>,
-        cmat: &mut Matrix2<f64>,
+        cmat: &Matrix2<f64>,
         v: &Vector2<f64>,
         w: &Vector2<f64>,
         a: &Vector2<f64>,

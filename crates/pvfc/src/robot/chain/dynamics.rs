@@ -84,6 +84,14 @@ pub(crate) struct RneaTape<'a, S: Real> {
     pub f: &'a mut [Vector6<S>],
 }
 
+/// A read-only [`RneaTape`], for the reverse sweep.
+pub(crate) struct RneaTapeRef<'a> {
+    pub v: &'a [Vector6<f64>],
+    pub vr: &'a [Vector6<f64>],
+    pub ap: &'a [Vector6<f64>],
+    pub f: &'a [Vector6<f64>],
+}
+
 /// Passivity RNEA from the joint transforms: `τ = M(q) a_r + C(q, v) v_r (+ g(q))` into `tau`,
 /// the body quantities into `t` (module docs of [`crate::robot::chain`]). With `gravity` the base
 /// accelerates at `a_0 = [−g; 0]`.
@@ -146,33 +154,39 @@ pub(crate) fn passivity_rnea_into<S: Real>(
     }
 }
 
-/// Turns the tape of a pass with `a_r = 0` into that of `a_r = ar`, by linearity in `a_r`:
-/// `Δa_i = X_i⁻¹ Δa_{i−1} + S_i a_r,i`, `ΔF_i = I_i Δa_i + X_{i+1}⁻ᵀ ΔF_{i+1}`; `da` is scratch.
+/// The `X_i⁻¹ a_{i−1}` and `F_i` of a pass with `a_r = ar` into `ap`, `f`, from the tape `t` of
+/// the same pass with `a_r = 0`, by linearity in `a_r`: `Δa_i = X_i⁻¹ Δa_{i−1} + S_i a_r,i`,
+/// `ΔF_i = I_i Δa_i + X_{i+1}⁻ᵀ ΔF_{i+1}`.
 #[inline(always)]
 pub(crate) fn rnea_add_acceleration(
     chain: &SerialChain,
     x: &[Pose<f64>],
-    t: &mut RneaTape<'_, f64>,
+    t: &RneaTapeRef<'_>,
     ar: &[f64],
-    da: &mut [Vector6<f64>],
+    ap: &mut [Vector6<f64>],
+    f: &mut [Vector6<f64>],
 ) {
     let n = x.len();
     let l = chain.links(n);
+    // Δa_i is kept in f[i] until the backward loop replaces it by F_i.
     for i in 0..n {
-        da[i] = l.subspaces[i] * ar[i];
+        let mut da = l.subspaces[i] * ar[i];
         if i > 0 {
-            let moved = adjoint_inv_apply(&x[i], &da[i - 1]);
-            t.ap[i] += moved;
-            da[i] += moved;
+            let moved = adjoint_inv_apply(&x[i], &f[i - 1]);
+            ap[i] = t.ap[i] + moved;
+            da += moved;
+        } else {
+            ap[i] = t.ap[i];
         }
+        f[i] = da;
     }
     let mut df = Vector6::zeros();
     for i in (0..n).rev() {
         if i + 1 < n {
             df = force_to_parent(&x[i + 1], &df);
         }
-        df += l.spatial[i].apply(&da[i]);
-        t.f[i] += df;
+        df += l.spatial[i].apply(&f[i]);
+        f[i] = t.f[i] + df;
     }
 }
 
@@ -187,7 +201,7 @@ pub(crate) fn rnea_add_acceleration(
 pub(crate) fn rnea_vjp_into(
     chain: &SerialChain,
     x: &[Pose<f64>],
-    t: &RneaTape<'_, f64>,
+    t: &RneaTapeRef<'_>,
     v: &[f64],
     b: &[f64],
     bf: &mut [Vector6<f64>],

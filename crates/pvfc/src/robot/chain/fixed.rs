@@ -11,7 +11,7 @@
 
 use super::dynamics::{
     body_jacobian_into, crba_into, jacobian_vjp_add, joint_transforms_into, passivity_rnea_into,
-    rnea_add_acceleration, rnea_vjp_into, RneaTape,
+    rnea_add_acceleration, rnea_vjp_into, RneaTape, RneaTapeRef,
 };
 use super::{SerialChain, SpatialInertia};
 use crate::lie::Pose;
@@ -69,6 +69,17 @@ impl<S: Real, const N: usize> ChainTape<S, N> {
     }
 }
 
+impl<const N: usize> ChainTape<f64, N> {
+    fn view_ref(&self) -> RneaTapeRef<'_> {
+        RneaTapeRef {
+            v: &self.v,
+            vr: &self.vr,
+            ap: &self.ap,
+            f: &self.f,
+        }
+    }
+}
+
 impl<const N: usize> FixedChain<N> {
     /// `τ = M(q) a_r + C(q, v) v_r` (gravity-free) and its tape.
     #[inline(always)]
@@ -98,7 +109,7 @@ impl<const N: usize> FixedChain<N> {
     fn rnea_vjp(
         &self,
         x: &[Pose<f64>; N],
-        tape: &mut ChainTape<f64, N>,
+        tape: &RneaTapeRef<'_>,
         v: &SVector<f64, N>,
         b: &SVector<f64, N>,
     ) -> (SVector<f64, N>, SVector<f64, N>, SVector<f64, N>) {
@@ -111,7 +122,7 @@ impl<const N: usize> FixedChain<N> {
         rnea_vjp_into(
             &self.chain,
             x,
-            &tape.view(),
+            tape,
             v.as_slice(),
             b.as_slice(),
             &mut bf,
@@ -169,20 +180,28 @@ impl<const N: usize> FixedArm<N> for FixedChain<N> {
         xi.dot(&m_xi) * c::<S>(0.5)
     }
 
-    /// The tape of the `a_r = 0` pass becomes that of `a_r = a` by linearity, then one reverse
-    /// sweep.
+    /// The tape of the `a_r = 0` pass becomes that of `a_r = a` by linearity (its `X⁻¹a` and
+    /// `F` on the stack), then one reverse sweep.
     fn dynamics_vjp(
         &self,
         x: &[Pose<f64>; N],
-        tape: &mut ChainTape<f64, N>,
+        tape: &ChainTape<f64, N>,
         v: &SVector<f64, N>,
         _w: &SVector<f64, N>,
         a: &SVector<f64, N>,
         b: &SVector<f64, N>,
     ) -> (SVector<f64, N>, SVector<f64, N>, SVector<f64, N>) {
-        let mut da = [Vector6::zeros(); N];
-        rnea_add_acceleration(&self.chain, x, &mut tape.view(), a.as_slice(), &mut da);
-        self.rnea_vjp(x, tape, v, b)
+        let t0 = tape.view_ref();
+        let mut ap = [Vector6::zeros(); N];
+        let mut f = [Vector6::zeros(); N];
+        rnea_add_acceleration(&self.chain, x, &t0, a.as_slice(), &mut ap, &mut f);
+        let t = RneaTapeRef {
+            v: t0.v,
+            vr: t0.vr,
+            ap: &ap,
+            f: &f,
+        };
+        self.rnea_vjp(x, &t, v, b)
     }
 
     fn jacobian_vjp(
@@ -205,8 +224,8 @@ impl<const N: usize> FixedArm<N> for FixedChain<N> {
     ) -> (SVector<f64, N>, SVector<f64, N>) {
         let x = self.kinematics(q);
         let z = SVector::zeros();
-        let (m_xi, mut tape) = self.rnea(&x, &z, &z, xi);
-        let (gq, _, _) = self.rnea_vjp(&x, &mut tape, &z, &(xi * 0.5));
+        let (m_xi, tape) = self.rnea(&x, &z, &z, xi);
+        let (gq, _, _) = self.rnea_vjp(&x, &tape.view_ref(), &z, &(xi * 0.5));
         (m_xi * scale, gq * scale)
     }
 }
