@@ -6,7 +6,9 @@
 //! and [`Manipulator`]) and the stack arrays of [`FixedChain`](super::FixedChain) (the
 //! receding-horizon model's hot path). Kernels never allocate.
 
-use super::spatial::{cross_force, cross_motion, force_to_parent, stack, SpatialInertia};
+use super::spatial::{
+    cross_force, cross_motion, force_to_parent, stack, RevoluteZ, SpatialInertia, Subspace,
+};
 use super::SerialChain;
 use crate::error::Error;
 use crate::lie::{adjoint_apply, adjoint_inv_apply, Pose};
@@ -75,11 +77,14 @@ pub(crate) fn crba_into<S: Real, M: IndexMut<(usize, usize), Output = S>>(
     }
 }
 
-/// What one passivity RNEA pass keeps per body (body frames): `v_i`, `v_{r,i}`, the parent's
-/// acceleration seen in body i `X_i⁻¹ a_{i−1}`, and the total wrench `F_i` joint i transmits.
+/// What one passivity RNEA pass keeps per body (body frames): `v_i`, `v_{r,i}`, `I_i v_i`,
+/// `I_i v_{r,i}`, the parent's acceleration seen in body i `X_i⁻¹ a_{i−1}`, and the total wrench
+/// `F_i` joint i transmits.
 pub(crate) struct RneaTape<'a, S: Real> {
     pub v: &'a mut [Vector6<S>],
     pub vr: &'a mut [Vector6<S>],
+    pub iv: &'a mut [Vector6<S>],
+    pub ivr: &'a mut [Vector6<S>],
     pub ap: &'a mut [Vector6<S>],
     pub f: &'a mut [Vector6<S>],
 }
@@ -88,6 +93,8 @@ pub(crate) struct RneaTape<'a, S: Real> {
 pub(crate) struct RneaTapeRef<'a> {
     pub v: &'a [Vector6<f64>],
     pub vr: &'a [Vector6<f64>],
+    pub iv: &'a [Vector6<f64>],
+    pub ivr: &'a [Vector6<f64>],
     pub ap: &'a [Vector6<f64>],
     pub f: &'a [Vector6<f64>],
 }
@@ -135,13 +142,16 @@ pub(crate) fn passivity_rnea_into<S: Real>(
         let ai = ap + s * a_r[i] + cross_motion(&vri, &sv);
         let inertia = l.spatial[i].lift::<S>();
         // f = I a + B(v) v_r, B(v) w = ½ (v ×* I w + w ×* I v + I (v × w)).
-        let b = (cross_force(&vi, &inertia.apply(&vri))
-            + cross_force(&vri, &inertia.apply(&vi))
+        let (iv, ivr) = (inertia.apply(&vi), inertia.apply(&vri));
+        let b = (cross_force(&vi, &ivr)
+            + cross_force(&vri, &iv)
             + inertia.apply(&cross_motion(&vi, &vri)))
             * half;
         t.f[i] = inertia.apply(&ai) + b;
         t.v[i] = vi;
         t.vr[i] = vri;
+        t.iv[i] = iv;
+        t.ivr[i] = ivr;
         t.ap[i] = ap;
         a_prev = ai;
     }
@@ -209,52 +219,74 @@ pub(crate) fn rnea_vjp_into(
     gv: &mut [f64],
     gvr: &mut [f64],
 ) {
+    let l = chain.links(x.len());
+    if chain.revolute_z() {
+        rnea_vjp_kernel(chain, x, t, v, b, bf, gq, gv, gvr, |_| RevoluteZ);
+    } else {
+        rnea_vjp_kernel(chain, x, t, v, b, bf, gq, gv, gvr, |i| l.subspaces[i]);
+    }
+}
+
+/// [`rnea_vjp_into`] with the subspaces `axis(i)`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn rnea_vjp_kernel<A: Subspace>(
+    chain: &SerialChain,
+    x: &[Pose<f64>],
+    t: &RneaTapeRef<'_>,
+    v: &[f64],
+    b: &[f64],
+    bf: &mut [Vector6<f64>],
+    gq: &mut [f64],
+    gv: &mut [f64],
+    gvr: &mut [f64],
+    axis: impl Fn(usize) -> A,
+) {
     let n = x.len();
     let l = chain.links(n);
     let z = Vector6::zeros();
     for i in 0..n {
-        let parent = if i == 0 {
-            z
+        let own = axis(i).times(b[i]);
+        bf[i] = if i == 0 {
+            own
         } else {
-            adjoint_inv_apply(&x[i], &bf[i - 1])
+            adjoint_inv_apply(&x[i], &bf[i - 1]) + own
         };
-        bf[i] = parent + l.subspaces[i] * b[i];
     }
     gq.iter_mut().for_each(|g| *g = 0.0);
     gv.iter_mut().for_each(|g| *g = 0.0);
     gvr.iter_mut().for_each(|g| *g = 0.0);
     let (mut ba_c, mut bv_c, mut bvr_c) = (z, z, z);
     for i in (0..n).rev() {
-        let s = l.subspaces[i];
+        let s = axis(i);
         let y = bf[i];
         // F_{i−1} += X_i⁻ᵀ F_i.
         if i > 0 {
-            gq[i] += (y - s * b[i]).dot(&cross_force(&s, &t.f[i]));
+            gq[i] += s.dot_cross_force(&(y - s.times(b[i])), &t.f[i]);
         }
         let inertia = &l.spatial[i];
         let iy = inertia.apply(&y);
         let (vi, vri) = (t.v[i], t.vr[i]);
-        // f_i = I a_i + B(v_i) v_r,i.
+        // f_i = I a_i + B(v_i) v_r,i (I v_i, I v_r,i from the tape).
         let ba = ba_c + iy;
         let bv = bv_c
-            + (-cross_force(&y, &inertia.apply(&vri))
+            + (-cross_force(&y, &t.ivr[i])
                 + inertia.apply(&cross_motion(&y, &vri))
                 + cross_force(&vri, &iy))
                 * 0.5;
         let mut bvr = bvr_c
             + (inertia.apply(&cross_motion(&y, &vi))
-                - cross_force(&y, &inertia.apply(&vi))
+                - cross_force(&y, &t.iv[i])
                 - cross_force(&vi, &iy))
                 * 0.5;
         // a_i = X_i⁻¹ a_{i−1} + S a_r + v_r,i × S v_i.
-        let sv = s * v[i];
-        bvr += cross_force(&sv, &ba);
-        gv[i] -= s.dot(&cross_force(&vri, &ba));
-        gq[i] -= ba.dot(&cross_motion(&s, &t.ap[i]));
+        bvr += s.scaled_cross_force(v[i], &ba);
+        gv[i] -= s.dot_of_cross_force(&vri, &ba);
+        gq[i] -= s.dot_cross_motion(&ba, &t.ap[i]);
         // v_i = X_i⁻¹ v_{i−1} + S v, v_r,i likewise.
         gv[i] += s.dot(&bv);
         gvr[i] += s.dot(&bvr);
-        gq[i] -= bv.dot(&cross_motion(&s, &vi)) + bvr.dot(&cross_motion(&s, &vri));
+        gq[i] -= s.dot_cross_motion(&bv, &vi) + s.dot_cross_motion(&bvr, &vri);
         if i > 0 {
             ba_c = force_to_parent(&x[i], &ba);
             bv_c = force_to_parent(&x[i], &bv);
@@ -286,6 +318,8 @@ pub struct ChainData<S: Real> {
     x: Vec<Pose<S>>,
     v: Vec<Vector6<S>>,
     v_r: Vec<Vector6<S>>,
+    iv: Vec<Vector6<S>>,
+    ivr: Vec<Vector6<S>>,
     ap: Vec<Vector6<S>>,
     f: Vec<Vector6<S>>,
     ic: Vec<SpatialInertia<S>>,
@@ -313,6 +347,8 @@ impl<S: Real> ChainData<S> {
             x: vec![Pose::identity(); n],
             v: vec![z6; n],
             v_r: vec![z6; n],
+            iv: vec![z6; n],
+            ivr: vec![z6; n],
             ap: vec![z6; n],
             f: vec![z6; n],
             ic: vec![zi; n],
@@ -337,6 +373,8 @@ impl<S: Real> ChainData<S> {
         let mut tape = RneaTape {
             v: &mut self.v,
             vr: &mut self.v_r,
+            iv: &mut self.iv,
+            ivr: &mut self.ivr,
             ap: &mut self.ap,
             f: &mut self.f,
         };

@@ -44,6 +44,8 @@ impl<const N: usize> FixedChain<N> {
 pub struct ChainTape<S: Real, const N: usize> {
     v: [Vector6<S>; N],
     vr: [Vector6<S>; N],
+    iv: [Vector6<S>; N],
+    ivr: [Vector6<S>; N],
     ap: [Vector6<S>; N],
     f: [Vector6<S>; N],
 }
@@ -54,6 +56,8 @@ impl<S: Real, const N: usize> ChainTape<S, N> {
         Self {
             v: [z; N],
             vr: [z; N],
+            iv: [z; N],
+            ivr: [z; N],
             ap: [z; N],
             f: [z; N],
         }
@@ -63,6 +67,8 @@ impl<S: Real, const N: usize> ChainTape<S, N> {
         RneaTape {
             v: &mut self.v,
             vr: &mut self.vr,
+            iv: &mut self.iv,
+            ivr: &mut self.ivr,
             ap: &mut self.ap,
             f: &mut self.f,
         }
@@ -74,6 +80,8 @@ impl<const N: usize> ChainTape<f64, N> {
         RneaTapeRef {
             v: &self.v,
             vr: &self.vr,
+            iv: &self.iv,
+            ivr: &self.ivr,
             ap: &self.ap,
             f: &self.f,
         }
@@ -198,6 +206,8 @@ impl<const N: usize> FixedArm<N> for FixedChain<N> {
         let t = RneaTapeRef {
             v: t0.v,
             vr: t0.vr,
+            iv: t0.iv,
+            ivr: t0.ivr,
             ap: &ap,
             f: &f,
         };

@@ -403,6 +403,8 @@ pub struct SerialChain {
     subspaces: Vec<Vector6<f64>>,
     /// `H⁻¹`: the last body's frame in the hand frame.
     hand_inv: Pose<f64>,
+    /// Every joint revolute about its body's z axis (`S_i = [0; e_z]`).
+    revolute_z: bool,
 }
 
 impl SerialChain {
@@ -479,6 +481,9 @@ impl SerialChain {
             .map(|b| SpatialInertia::from_rigid(&b.inertia))
             .collect();
         let subspaces = bodies.iter().map(|b| b.subspace()).collect();
+        let revolute_z = bodies
+            .iter()
+            .all(|b| b.joint == JointType::Revolute && b.axis == Vector3::z());
         let chain = Self {
             name,
             bodies,
@@ -487,6 +492,7 @@ impl SerialChain {
             gravity,
             spatial,
             subspaces,
+            revolute_z,
         };
         chain.check_inertia_at_zero()?;
         Ok(chain)
@@ -542,6 +548,12 @@ impl SerialChain {
     /// `H⁻¹`, the last body's frame in the hand frame.
     pub(crate) fn hand_inverse(&self) -> &Pose<f64> {
         &self.hand_inv
+    }
+
+    /// Every `S_i = [0; e_z]` (the kernels then skip the zero terms).
+    #[inline]
+    pub(crate) fn revolute_z(&self) -> bool {
+        self.revolute_z
     }
 
     /// Joint limits, base to tip.

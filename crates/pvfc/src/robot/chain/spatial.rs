@@ -93,6 +93,85 @@ pub(crate) fn force_to_parent<S: Real>(x: &Pose<S>, f: &Vector6<S>) -> Vector6<S
     stack(&rf, &(rn + x.p.cross(&rf)))
 }
 
+/// A joint's motion subspace `S` (body frame) in the products the reverse sweep takes.
+pub(crate) trait Subspace: Copy {
+    /// `S a`.
+    fn times(&self, a: f64) -> Vector6<f64>;
+    /// `Sᵀ m`.
+    fn dot(&self, m: &Vector6<f64>) -> f64;
+    /// `uᵀ (S ×* f)`.
+    fn dot_cross_force(&self, u: &Vector6<f64>, f: &Vector6<f64>) -> f64;
+    /// `uᵀ (S × m)`.
+    fn dot_cross_motion(&self, u: &Vector6<f64>, m: &Vector6<f64>) -> f64;
+    /// `Sᵀ (a ×* f)`.
+    fn dot_of_cross_force(&self, a: &Vector6<f64>, f: &Vector6<f64>) -> f64;
+    /// `(S a) ×* f`.
+    fn scaled_cross_force(&self, a: f64, f: &Vector6<f64>) -> Vector6<f64>;
+}
+
+/// Any subspace, by the dense products.
+impl Subspace for Vector6<f64> {
+    #[inline(always)]
+    fn times(&self, a: f64) -> Vector6<f64> {
+        self * a
+    }
+    #[inline(always)]
+    fn dot(&self, m: &Vector6<f64>) -> f64 {
+        Vector6::dot(self, m)
+    }
+    #[inline(always)]
+    fn dot_cross_force(&self, u: &Vector6<f64>, f: &Vector6<f64>) -> f64 {
+        u.dot(&cross_force(self, f))
+    }
+    #[inline(always)]
+    fn dot_cross_motion(&self, u: &Vector6<f64>, m: &Vector6<f64>) -> f64 {
+        u.dot(&cross_motion(self, m))
+    }
+    #[inline(always)]
+    fn dot_of_cross_force(&self, a: &Vector6<f64>, f: &Vector6<f64>) -> f64 {
+        Vector6::dot(self, &cross_force(a, f))
+    }
+    #[inline(always)]
+    fn scaled_cross_force(&self, a: f64, f: &Vector6<f64>) -> Vector6<f64> {
+        cross_force(&(self * a), f)
+    }
+}
+
+/// `S = [0; e_z]`, a revolute joint about its body's z axis (DH chains, most URDFs): the
+/// products without their zero terms.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct RevoluteZ;
+
+impl Subspace for RevoluteZ {
+    #[inline(always)]
+    fn times(&self, a: f64) -> Vector6<f64> {
+        Vector6::new(0.0, 0.0, 0.0, 0.0, 0.0, a)
+    }
+    #[inline(always)]
+    fn dot(&self, m: &Vector6<f64>) -> f64 {
+        m[5]
+    }
+    /// `S ×* f = [e_z × f; e_z × n]`.
+    #[inline(always)]
+    fn dot_cross_force(&self, u: &Vector6<f64>, f: &Vector6<f64>) -> f64 {
+        -(u[0] * f[1]) + u[1] * f[0] - u[3] * f[4] + u[4] * f[3]
+    }
+    /// `S × m = [e_z × v; e_z × ω]`.
+    #[inline(always)]
+    fn dot_cross_motion(&self, u: &Vector6<f64>, m: &Vector6<f64>) -> f64 {
+        -(u[0] * m[1]) + u[1] * m[0] - u[3] * m[4] + u[4] * m[3]
+    }
+    /// The z row of `ω × n + v × f`.
+    #[inline(always)]
+    fn dot_of_cross_force(&self, a: &Vector6<f64>, f: &Vector6<f64>) -> f64 {
+        (a[3] * f[4] - a[4] * f[3]) + (a[0] * f[1] - a[1] * f[0])
+    }
+    #[inline(always)]
+    fn scaled_cross_force(&self, a: f64, f: &Vector6<f64>) -> Vector6<f64> {
+        Vector6::new(-(a * f[1]), a * f[0], 0.0, -(a * f[4]), a * f[3], 0.0)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -143,6 +222,27 @@ mod tests {
         expected.add(&SpatialInertia::from_rigid(&b));
         let got = SpatialInertia::from_rigid(&sum);
         assert!((matrix(&got) - matrix(&expected)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn revolute_z_products_match_the_dense_ones() {
+        let s = Vector6::new(0.0, 0.0, 0.0, 0.0, 0.0, 1.0);
+        let u = Vector6::new(0.3, -1.2, 0.7, 2.1, -0.4, 0.9);
+        let m = Vector6::new(-0.8, 0.5, 1.3, -0.2, 1.7, -0.6);
+        let a = Vector6::new(1.1, 0.2, -0.9, 0.4, -1.5, 0.8);
+        let r = RevoluteZ;
+        let close = |x: f64, y: f64| assert!((x - y).abs() <= 1e-15 * (1.0 + y.abs()), "{x} {y}");
+        close(r.dot(&m), Subspace::dot(&s, &m));
+        close(r.dot_cross_force(&u, &m), s.dot_cross_force(&u, &m));
+        close(r.dot_cross_motion(&u, &m), s.dot_cross_motion(&u, &m));
+        close(r.dot_of_cross_force(&a, &m), s.dot_of_cross_force(&a, &m));
+        for k in 0..6 {
+            close(r.times(0.7)[k], s.times(0.7)[k]);
+            close(
+                r.scaled_cross_force(0.7, &m)[k],
+                s.scaled_cross_force(0.7, &m)[k],
+            );
+        }
     }
 
     #[test]
