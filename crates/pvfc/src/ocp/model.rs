@@ -274,6 +274,8 @@ struct Forward<A: FixedArm<N>, S: Real, const N: usize> {
     u: Input<S, N>,
     kin: A::Kinematics<S>,
     jb: SMatrix<S, 6, N>,
+    /// `M(q)`, for the predicted torque and its reverse pass.
+    mass: SMatrix<S, N, N>,
     /// Tape of the `C(q, q̇)ξ` pass.
     tape: A::Tape<S>,
     m: Spd<S, N>,
@@ -309,12 +311,12 @@ impl<A: FixedArm<N>, const N: usize> Default for StageRecord<A, N> {
 
 /// What the constraints' share of a stage's reverse pass needs besides the forward quantities:
 /// the limits, the stage state (for `q̇_d⁻`), the weights `w_j` and, with torque limits, the
-/// tape of the predicted torque's `C(q, q̇) d` pass (used as scratch).
+/// tape of the predicted torque's `C(q, q̇) d` pass.
 struct ConstraintSeeds<'a, A: FixedArm<N>, const N: usize> {
     lim: &'a OcpLimits,
     x: &'a [f64],
     w: &'a [f64],
-    torque_tape: Option<&'a mut A::Tape<f64>>,
+    torque_tape: Option<&'a A::Tape<f64>>,
 }
 
 /// The constraints' adjoints on `q`, `q̇`, `ξ`, `d`, `q̇_d⁻` and the torque `τ`
@@ -422,7 +424,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         let (c_d, tape) = self.arm.coriolis_pass(&f.kin, &f.dq, &f.d);
         let g = SVector::<S, N>::from_iterator(lim.gravity.iter().map(|v| c::<S>(*v)));
         (
-            f.jb.transpose() * f.beta_ec + f.u.u_xi + self.arm.inertia(&f.kin) * a_d + c_d + g,
+            f.jb.transpose() * f.beta_ec + f.u.u_xi + f.mass * a_d + c_d + g,
             tape,
         )
     }
@@ -506,7 +508,8 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         let u = Input::<S, N>::read(u);
         let kin = self.arm.kinematics(&x.q);
         let jb = self.arm.hand_jacobian(&kin);
-        let m = Spd::factor(self.arm.inertia(&kin))?;
+        let mass = self.arm.inertia(&kin);
+        let m = Spd::factor(mass)?;
         // q̇ = ξ + J_b† Ad(g_d) u_c.
         let g_d: Pose<S> = self.g_d.lift();
         let a = self.ad_gd(&g_d, &u.u_c);
@@ -525,6 +528,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
             u,
             kin,
             jb,
+            mass,
             tape,
             m,
             pinv,
@@ -538,14 +542,14 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
     }
 
     /// The reverse pass of a stage (module docs): `∂s/∂x` and `(∂s/∂u)/Δτ` of
-    /// `s = λ⁺ᵀΦ(x, u) + l(x, u)Δτ` from its forward quantities `f` and the tape of its
-    /// `C(q, q̇)ξ` pass (used as scratch).
+    /// `s = λ⁺ᵀΦ(x, u) + l(x, u)Δτ` from its forward quantities `f` (with the tape of its
+    /// `C(q, q̇)ξ` pass); with `constraints`, the fused pass: plus `Δτ Σ_j w_j ∂c_j/∂x` and
+    /// `Σ_j w_j ∂c_j/∂u`.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn gradient_from(
         &self,
         f: &Forward<A, f64, N>,
-        tape: &mut A::Tape<f64>,
         exps: &[PoseExp<f64>; 2],
         u: &[f64],
         dt: f64,
@@ -594,7 +598,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         let b_r = f.m.solve(&(l.xi * dt));
         let (sq, sv, sw) = self
             .arm
-            .dynamics_vjp(&f.kin, tape, &f.dq, &f.x.xi, &f.dxi, &b_r);
+            .dynamics_vjp(&f.kin, &f.tape, &f.dq, &f.x.xi, &f.dxi, &b_r);
         let mut b_q = -sq;
         b_dq -= sv;
         b_xi -= sw;
@@ -770,8 +774,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let Some(f) = &record.forward else {
             return false;
         };
-        let mut tape = f.tape.clone();
-        self.gradient_from(f, &mut tape, &record.pose_exps, u, dt, lam, None, gx, gu);
+        self.gradient_from(f, &record.pose_exps, u, dt, lam, None, gx, gu);
         true
     }
 
@@ -793,28 +796,17 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let (Some(lim), Some(f)) = (&self.limits, &record.forward) else {
             return false;
         };
-        let mut torque_tape = record.torque.as_ref().map(|t| t.1.clone());
+        let torque_tape = record.torque.as_ref().map(|t| &t.1);
         if dt <= 0.0 || (lim.has_torque && torque_tape.is_none()) {
             return false;
         }
-        let mut tape = f.tape.clone();
         let seeds = ConstraintSeeds {
             lim,
             x,
             w,
-            torque_tape: torque_tape.as_mut(),
+            torque_tape,
         };
-        self.gradient_from(
-            f,
-            &mut tape,
-            &record.pose_exps,
-            u,
-            dt,
-            lam,
-            Some(seeds),
-            gx,
-            gu,
-        );
+        self.gradient_from(f, &record.pose_exps, u, dt, lam, Some(seeds), gx, gu);
         true
     }
 
@@ -850,12 +842,11 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let Some(f) = &record.forward else {
             return false;
         };
-        let mut tape = record.torque.as_ref().map(|t| t.1.clone());
         let seeds = ConstraintSeeds {
             lim,
             x,
             w,
-            torque_tape: tape.as_mut(),
+            torque_tape: record.torque.as_ref().map(|t| &t.1),
         };
         self.constraint_vjp_from(f, seeds, gx, gu);
         true
@@ -907,9 +898,8 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let Some(f) = self.forward(x, u) else {
             return false;
         };
-        let mut tape = f.tape.clone();
         let exps = pose_exponentials(&Self::pose_motions(&f), dt);
-        self.gradient_from(&f, &mut tape, &exps, u, dt, lam, None, gx, gu);
+        self.gradient_from(&f, &exps, u, dt, lam, None, gx, gu);
         true
     }
 
@@ -988,14 +978,14 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let Some(f) = self.forward(x, u) else {
             return false;
         };
-        let mut tape = lim
+        let tape = lim
             .has_torque
             .then(|| self.arm.coriolis_pass(&f.kin, &f.dq, &f.d).1);
         let seeds = ConstraintSeeds {
             lim,
             x,
             w,
-            torque_tape: tape.as_mut(),
+            torque_tape: tape.as_ref(),
         };
         self.constraint_vjp_from(&f, seeds, gx, gu);
         true
@@ -1050,7 +1040,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
                 .dynamics_vjp(&f.kin, tape, &f.dq, &f.d, &a_d, &ca.b_tau);
             ca.b_q += sq;
             ca.b_dq += sv;
-            let mb = self.arm.inertia(&f.kin) * ca.b_tau / lim.step;
+            let mb = f.mass * ca.b_tau / lim.step;
             ca.b_d += sw + mb;
             ca.b_delay -= mb;
         }
