@@ -107,6 +107,12 @@ def test_sigint_stops_a_running_simulation():
         if fraction >= 0.05 and len(seen) == len([f for f in seen if f < 0.05]) + 1:
             os.kill(os.getpid(), signal.SIGINT)
 
-    with pytest.raises(KeyboardInterrupt):
-        pvfc.simulate("paper-sim", controller="passivity", duration=3.0, progress=send_sigint_once)
+    # Python's own SIGINT handler, also where the test runner was started with SIGINT ignored
+    # (a background job of a non-interactive shell inherits SIG_IGN, and Python then keeps it).
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            pvfc.simulate("paper-sim", controller="passivity", duration=3.0, progress=send_sigint_once)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert 0.05 <= max(seen) < 0.1, f"the run went on to {max(seen):.3f} after the signal at 0.05"
