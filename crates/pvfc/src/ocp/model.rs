@@ -421,12 +421,12 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         lim: &OcpLimits,
     ) -> (SVector<S, N>, A::Tape<S>) {
         let a_d = (f.d - Self::previous_reference(x)) * c::<S>(1.0 / lim.step);
-        let (c_d, tape) = self.arm.coriolis_pass(&f.kin, &f.dq, &f.d);
+        // M a_d + C(q, q̇) d in one pass, on the body velocities of the stage's C(q, q̇)ξ pass.
+        let (m_c, tape) = self
+            .arm
+            .torque_pass(&f.kin, &f.tape, &f.mass, &f.dq, &f.d, &a_d);
         let g = SVector::<S, N>::from_iterator(lim.gravity.iter().map(|v| c::<S>(*v)));
-        (
-            f.jb.transpose() * f.beta_ec + f.u.u_xi + f.mass * a_d + c_d + g,
-            tape,
-        )
+        (f.jb.transpose() * f.beta_ec + f.u.u_xi + m_c + g, tape)
     }
 
     /// The step Φ from a stage's forward quantities (model §8.3): Euler on q, ξ and p,
@@ -978,9 +978,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let Some(f) = self.forward(x, u) else {
             return false;
         };
-        let tape = lim
-            .has_torque
-            .then(|| self.arm.coriolis_pass(&f.kin, &f.dq, &f.d).1);
+        let tape = lim.has_torque.then(|| self.predicted_torque(&f, x, lim).1);
         let seeds = ConstraintSeeds {
             lim,
             x,
@@ -1037,7 +1035,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
             let tape = torque_tape.expect("the torque pass's tape with torque limits");
             let (sq, sv, sw) = self
                 .arm
-                .dynamics_vjp(&f.kin, tape, &f.dq, &f.d, &a_d, &ca.b_tau);
+                .torque_vjp(&f.kin, tape, &f.dq, &f.d, &a_d, &ca.b_tau);
             ca.b_q += sq;
             ca.b_dq += sv;
             let mb = f.mass * ca.b_tau / lim.step;

@@ -35,6 +35,24 @@ pub trait FixedArm<const N: usize>: Clone + Send + Sync + std::fmt::Debug {
     /// `½ ξᵀ M(q) ξ`.
     fn kinetic<S: Real>(&self, k: &Self::Kinematics<S>, xi: &SVector<S, N>) -> S;
 
+    /// `M(q) a + C(q, v) w` and the tape of that pass, for the `v` of an earlier
+    /// [`FixedArm::coriolis_pass`] (its tape `same_v`, whose body velocities a chain reuses);
+    /// `mass = M(q)`. Its gradient is [`FixedArm::torque_vjp`]'s.
+    #[allow(clippy::too_many_arguments)]
+    fn torque_pass<S: Real>(
+        &self,
+        k: &Self::Kinematics<S>,
+        same_v: &Self::Tape<S>,
+        mass: &SMatrix<S, N, N>,
+        v: &SVector<S, N>,
+        w: &SVector<S, N>,
+        a: &SVector<S, N>,
+    ) -> (SVector<S, N>, Self::Tape<S>) {
+        let _ = same_v;
+        let (c_w, tape) = self.coriolis_pass(k, v, w);
+        (mass * a + c_w, tape)
+    }
+
     /// The gradient `(∂σ/∂q, ∂σ/∂v, ∂σ/∂w)` of `σ = bᵀ (M(q) a + C(q, v) w)` at the point of a
     /// [`FixedArm::coriolis_pass`] pass with this `v`, `w` (its `tape`).
     #[allow(clippy::type_complexity)]
@@ -47,6 +65,20 @@ pub trait FixedArm<const N: usize>: Clone + Send + Sync + std::fmt::Debug {
         a: &SVector<f64, N>,
         b: &SVector<f64, N>,
     ) -> (SVector<f64, N>, SVector<f64, N>, SVector<f64, N>);
+    /// [`FixedArm::dynamics_vjp`] at the tape of a [`FixedArm::torque_pass`] with this `v`, `w`,
+    /// `a`.
+    #[allow(clippy::type_complexity)]
+    fn torque_vjp(
+        &self,
+        k: &Self::Kinematics<f64>,
+        tape: &Self::Tape<f64>,
+        v: &SVector<f64, N>,
+        w: &SVector<f64, N>,
+        a: &SVector<f64, N>,
+        b: &SVector<f64, N>,
+    ) -> (SVector<f64, N>, SVector<f64, N>, SVector<f64, N>) {
+        self.dynamics_vjp(k, tape, v, w, a, b)
+    }
     /// `∇_q ⟨B, J_b(q)⟩` (Frobenius product), given `jb = J_b(q)`.
     fn jacobian_vjp(
         &self,

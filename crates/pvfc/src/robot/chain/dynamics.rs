@@ -101,7 +101,8 @@ pub(crate) struct RneaTapeRef<'a> {
 
 /// Passivity RNEA from the joint transforms: `τ = M(q) a_r + C(q, v) v_r (+ g(q))` into `tau`,
 /// the body quantities into `t` (module docs of [`crate::robot::chain`]). With `gravity` the base
-/// accelerates at `a_0 = [−g; 0]`.
+/// accelerates at `a_0 = [−g; 0]`. With `v_on_tape`, `t.v` and `t.iv` already hold the `v_i`,
+/// `I_i v_i` of this `q`, `v` (an earlier pass's), and are read instead of recomputed.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub(crate) fn passivity_rnea_into<S: Real>(
@@ -111,6 +112,7 @@ pub(crate) fn passivity_rnea_into<S: Real>(
     v_r: &[S],
     a_r: &[S],
     gravity: bool,
+    v_on_tape: bool,
     t: &mut RneaTape<'_, S>,
     tau: &mut [S],
 ) {
@@ -126,12 +128,14 @@ pub(crate) fn passivity_rnea_into<S: Real>(
     for i in 0..n {
         let s = l.subspaces[i].map(c::<S>);
         let sv = s * v[i];
-        let (vp, vrp) = if i == 0 {
-            (z, z)
+        let vrp = if i == 0 { z } else { t.vr[i - 1] };
+        let vi = if v_on_tape {
+            t.v[i]
+        } else if i == 0 {
+            sv
         } else {
-            (t.v[i - 1], t.vr[i - 1])
+            adjoint_inv_apply(&x[i], &t.v[i - 1]) + sv
         };
-        let vi = adjoint_inv_apply(&x[i], &vp) + sv;
         let vri = adjoint_inv_apply(&x[i], &vrp) + s * v_r[i];
         let ap = if i == 0 && !gravity {
             z
@@ -142,7 +146,12 @@ pub(crate) fn passivity_rnea_into<S: Real>(
         let ai = ap + s * a_r[i] + cross_motion(&vri, &sv);
         let inertia = l.spatial[i].lift::<S>();
         // f = I a + B(v) v_r, B(v) w = ½ (v ×* I w + w ×* I v + I (v × w)).
-        let (iv, ivr) = (inertia.apply(&vi), inertia.apply(&vri));
+        let iv = if v_on_tape {
+            t.iv[i]
+        } else {
+            inertia.apply(&vi)
+        };
+        let ivr = inertia.apply(&vri);
         let b = (cross_force(&vi, &ivr)
             + cross_force(&vri, &iv)
             + inertia.apply(&cross_motion(&vi, &vri)))
@@ -385,6 +394,7 @@ impl<S: Real> ChainData<S> {
             v_r.as_slice(),
             a_r.as_slice(),
             gravity,
+            false,
             &mut tape,
             self.tau.as_mut_slice(),
         );

@@ -107,6 +107,7 @@ impl<const N: usize> FixedChain<N> {
             vr.as_slice(),
             ar.as_slice(),
             false,
+            false,
             &mut tape.view(),
             tau.as_mut_slice(),
         );
@@ -179,6 +180,55 @@ impl<const N: usize> FixedArm<N> for FixedChain<N> {
         w: &SVector<S, N>,
     ) -> (SVector<S, N>, ChainTape<S, N>) {
         self.rnea(x, v, w, &SVector::zeros())
+    }
+
+    /// One passivity RNEA with `v_r = w`, `a_r = a` on the body velocities `v_i`, `I_i v_i` of
+    /// `same_v` (`mass` is not read).
+    #[inline(always)]
+    fn torque_pass<S: Real>(
+        &self,
+        x: &[Pose<S>; N],
+        same_v: &ChainTape<S, N>,
+        _mass: &SMatrix<S, N, N>,
+        v: &SVector<S, N>,
+        w: &SVector<S, N>,
+        a: &SVector<S, N>,
+    ) -> (SVector<S, N>, ChainTape<S, N>) {
+        let z = Vector6::zeros();
+        let mut tape = ChainTape {
+            v: same_v.v,
+            vr: [z; N],
+            iv: same_v.iv,
+            ivr: [z; N],
+            ap: [z; N],
+            f: [z; N],
+        };
+        let mut tau = SVector::<S, N>::zeros();
+        passivity_rnea_into(
+            &self.chain,
+            x,
+            v.as_slice(),
+            w.as_slice(),
+            a.as_slice(),
+            false,
+            true,
+            &mut tape.view(),
+            tau.as_mut_slice(),
+        );
+        (tau, tape)
+    }
+
+    /// The tape already holds the pass with `a_r = a`: one reverse sweep.
+    fn torque_vjp(
+        &self,
+        x: &[Pose<f64>; N],
+        tape: &ChainTape<f64, N>,
+        v: &SVector<f64, N>,
+        _w: &SVector<f64, N>,
+        _a: &SVector<f64, N>,
+        b: &SVector<f64, N>,
+    ) -> (SVector<f64, N>, SVector<f64, N>, SVector<f64, N>) {
+        self.rnea_vjp(x, &tape.view_ref(), v, b)
     }
 
     /// `½ ξᵀ M ξ = ½ ξᵀ τ(q, 0, 0, ξ)`.
