@@ -11,7 +11,7 @@ use super::spatial::{
 };
 use super::SerialChain;
 use crate::error::Error;
-use crate::lie::{adjoint_apply, adjoint_inv_apply, Pose};
+use crate::lie::{adjoint_inv_apply, Pose};
 use crate::robot::{solve_spd, Manipulator};
 use crate::scalar::{c, Real};
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix6xX, Vector3, Vector6};
@@ -20,8 +20,15 @@ use std::ops::IndexMut;
 /// `X_i(q_i)` of every body into `x` (`q`, `x`: n entries).
 #[inline]
 pub(crate) fn joint_transforms_into<S: Real>(chain: &SerialChain, q: &[S], x: &mut [Pose<S>]) {
-    for ((xi, b), &qi) in x.iter_mut().zip(chain.links(q.len()).bodies).zip(q) {
-        *xi = b.transform(qi);
+    let bodies = chain.links(q.len()).bodies;
+    if chain.revolute_z() {
+        for ((xi, b), &qi) in x.iter_mut().zip(bodies).zip(q) {
+            *xi = b.transform_revolute_z(qi);
+        }
+    } else {
+        for ((xi, b), &qi) in x.iter_mut().zip(bodies).zip(q) {
+            *xi = b.transform(qi);
+        }
     }
 }
 
@@ -34,9 +41,24 @@ pub(crate) fn body_jacobian_into<S: Real, J: IndexMut<(usize, usize), Output = S
     jb: &mut J,
 ) {
     let l = chain.links(x.len());
+    if chain.revolute_z() {
+        body_jacobian_kernel(chain, x, jb, |_| RevoluteZ);
+    } else {
+        body_jacobian_kernel(chain, x, jb, |j| l.subspaces[j].map(c::<S>));
+    }
+}
+
+/// [`body_jacobian_into`] with the subspaces `axis(j)`.
+#[inline(always)]
+fn body_jacobian_kernel<S: Real, J: IndexMut<(usize, usize), Output = S>, A: Subspace<S>>(
+    chain: &SerialChain,
+    x: &[Pose<S>],
+    jb: &mut J,
+    axis: impl Fn(usize) -> A,
+) {
     let mut g_hj: Pose<S> = chain.hand_inverse().lift();
     for j in (0..x.len()).rev() {
-        let col = adjoint_apply(&g_hj, &l.subspaces[j].map(c::<S>));
+        let col = axis(j).moved(&g_hj);
         for r in 0..6 {
             jb[(r, j)] = col[r];
         }
@@ -54,6 +76,23 @@ pub(crate) fn crba_into<S: Real, M: IndexMut<(usize, usize), Output = S>>(
     ic: &mut [SpatialInertia<S>],
     m: &mut M,
 ) {
+    let l = chain.links(x.len());
+    if chain.revolute_z() {
+        crba_kernel(chain, x, ic, m, |_| RevoluteZ);
+    } else {
+        crba_kernel(chain, x, ic, m, |i| l.subspaces[i].map(c::<S>));
+    }
+}
+
+/// [`crba_into`] with the subspaces `axis(i)`.
+#[inline(always)]
+fn crba_kernel<S: Real, M: IndexMut<(usize, usize), Output = S>, A: Subspace<S>>(
+    chain: &SerialChain,
+    x: &[Pose<S>],
+    ic: &mut [SpatialInertia<S>],
+    m: &mut M,
+    axis: impl Fn(usize) -> A,
+) {
     let n = x.len();
     let l = chain.links(n);
     let ic = &mut ic[..n];
@@ -65,12 +104,12 @@ pub(crate) fn crba_into<S: Real, M: IndexMut<(usize, usize), Output = S>>(
         ic[i - 1].add(&moved);
     }
     for i in 0..n {
-        let s_i = l.subspaces[i].map(c::<S>);
-        let mut f = ic[i].apply(&s_i);
+        let s_i = axis(i);
+        let mut f = s_i.inertia_times(&ic[i]);
         m[(i, i)] = s_i.dot(&f) + c::<S>(l.bodies[i].armature);
         for j in (0..i).rev() {
             f = force_to_parent(&x[j + 1], &f);
-            let mij = l.subspaces[j].map(c::<S>).dot(&f);
+            let mij = axis(j).dot(&f);
             m[(i, j)] = mij;
             m[(j, i)] = mij;
         }
@@ -116,6 +155,33 @@ pub(crate) fn passivity_rnea_into<S: Real>(
     t: &mut RneaTape<'_, S>,
     tau: &mut [S],
 ) {
+    let l = chain.links(x.len());
+    if chain.revolute_z() {
+        passivity_rnea_kernel(chain, x, v, v_r, a_r, gravity, v_on_tape, t, tau, |_| {
+            RevoluteZ
+        });
+    } else {
+        passivity_rnea_kernel(chain, x, v, v_r, a_r, gravity, v_on_tape, t, tau, |i| {
+            l.subspaces[i].map(c::<S>)
+        });
+    }
+}
+
+/// [`passivity_rnea_into`] with the subspaces `axis(i)`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn passivity_rnea_kernel<S: Real, A: Subspace<S>>(
+    chain: &SerialChain,
+    x: &[Pose<S>],
+    v: &[S],
+    v_r: &[S],
+    a_r: &[S],
+    gravity: bool,
+    v_on_tape: bool,
+    t: &mut RneaTape<'_, S>,
+    tau: &mut [S],
+    axis: impl Fn(usize) -> A,
+) {
     let n = x.len();
     let l = chain.links(n);
     let z = Vector6::<S>::zeros();
@@ -126,8 +192,8 @@ pub(crate) fn passivity_rnea_into<S: Real>(
         z
     };
     for i in 0..n {
-        let s = l.subspaces[i].map(c::<S>);
-        let sv = s * v[i];
+        let s = axis(i);
+        let sv = s.times(v[i]);
         let vrp = if i == 0 { z } else { t.vr[i - 1] };
         let vi = if v_on_tape {
             t.v[i]
@@ -136,14 +202,14 @@ pub(crate) fn passivity_rnea_into<S: Real>(
         } else {
             adjoint_inv_apply(&x[i], &t.v[i - 1]) + sv
         };
-        let vri = adjoint_inv_apply(&x[i], &vrp) + s * v_r[i];
+        let vri = adjoint_inv_apply(&x[i], &vrp) + s.times(v_r[i]);
         let ap = if i == 0 && !gravity {
             z
         } else {
             adjoint_inv_apply(&x[i], &a_prev)
         };
         // a_i = X⁻¹ a_{i−1} + S a_r + v_r,i × S v_i  (= J_i a_r + J̇_i v_r).
-        let ai = ap + s * a_r[i] + cross_motion(&vri, &sv);
+        let ai = ap + s.times(a_r[i]) + s.cross_motion_by(&vri, v[i]);
         let inertia = l.spatial[i].lift::<S>();
         // f = I a + B(v) v_r, B(v) w = ½ (v ×* I w + w ×* I v + I (v × w)).
         let iv = if v_on_tape {
@@ -165,7 +231,7 @@ pub(crate) fn passivity_rnea_into<S: Real>(
         a_prev = ai;
     }
     for i in (0..n).rev() {
-        tau[i] = l.subspaces[i].map(c::<S>).dot(&t.f[i]) + a_r[i] * c::<S>(l.bodies[i].armature);
+        tau[i] = axis(i).dot(&t.f[i]) + a_r[i] * c::<S>(l.bodies[i].armature);
         if i > 0 {
             let fp = force_to_parent(&x[i], &t.f[i]);
             t.f[i - 1] += fp;
@@ -239,7 +305,7 @@ pub(crate) fn rnea_vjp_into(
 /// [`rnea_vjp_into`] with the subspaces `axis(i)`.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn rnea_vjp_kernel<A: Subspace>(
+fn rnea_vjp_kernel<A: Subspace<f64>>(
     chain: &SerialChain,
     x: &[Pose<f64>],
     t: &RneaTapeRef<'_>,
@@ -551,5 +617,113 @@ impl Manipulator for SerialChain {
         let rhs = tau - &data.tau;
         crba(self, &mut data, q);
         solve_spd(data.mass_matrix, rhs).ok_or(Error::SingularInertia)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::robot::chain::shipped;
+
+    fn close(a: f64, b: f64, what: &str) {
+        assert!(
+            (a - b).abs() <= 1e-13 * (1.0 + b.abs()),
+            "{what}: {a} vs {b}"
+        );
+    }
+
+    /// The z-axis shortcuts of the transforms, `J_b`, the CRBA and the forward RNEA give the
+    /// dense kernels' values (the transforms and hence everything else to round-off).
+    #[test]
+    fn revolute_z_kernels_match_the_dense_ones() {
+        for name in ["puma560", "ur5"] {
+            let chain = shipped(name).unwrap();
+            if name == "puma560" {
+                assert!(chain.revolute_z(), "{name}");
+            }
+            let n = chain.dof();
+            let l = chain.links(n);
+            let q: Vec<f64> = (0..n).map(|i| 0.3 + 0.7 * i as f64).collect();
+            let v: Vec<f64> = (0..n).map(|i| 0.5 - 0.3 * i as f64).collect();
+            let vr: Vec<f64> = (0..n).map(|i| -0.2 + 0.45 * i as f64).collect();
+            let ar: Vec<f64> = (0..n).map(|i| 1.1 - 0.25 * i as f64).collect();
+            let mut x = vec![Pose::identity(); n];
+            joint_transforms_into(&chain, &q, &mut x);
+            for ((b, xi), &qi) in l.bodies.iter().zip(&x).zip(&q) {
+                let dense = b.transform(qi);
+                for k in 0..3 {
+                    close(xi.p[k], dense.p[k], "X_i p");
+                    for j in 0..3 {
+                        close(xi.r[(k, j)], dense.r[(k, j)], "X_i R");
+                    }
+                }
+            }
+            let (mut jz, mut jd) = (Matrix6xX::zeros(n), Matrix6xX::zeros(n));
+            body_jacobian_kernel(&chain, &x, &mut jz, |_| RevoluteZ);
+            body_jacobian_kernel(&chain, &x, &mut jd, |j| l.subspaces[j]);
+            for (a, b) in jz.iter().zip(jd.iter()) {
+                close(*a, *b, "J_b");
+            }
+            let zi = SpatialInertia {
+                m: 0.0,
+                h: Vector3::zeros(),
+                i_o: Matrix3::zeros(),
+            };
+            let mut ic = vec![zi; n];
+            let (mut mz, mut md) = (DMatrix::zeros(n, n), DMatrix::zeros(n, n));
+            crba_kernel(&chain, &x, &mut ic, &mut mz, |_| RevoluteZ);
+            crba_kernel(&chain, &x, &mut ic, &mut md, |i| l.subspaces[i]);
+            for (a, b) in mz.iter().zip(md.iter()) {
+                close(*a, *b, "M");
+            }
+            let mut taus = Vec::new();
+            for dense in [false, true] {
+                let z6 = Vector6::zeros();
+                let mut bufs = vec![vec![z6; n]; 6];
+                let [bv, bvr, biv, bivr, bap, bf] = &mut bufs[..] else {
+                    unreachable!()
+                };
+                let mut t = RneaTape {
+                    v: bv,
+                    vr: bvr,
+                    iv: biv,
+                    ivr: bivr,
+                    ap: bap,
+                    f: bf,
+                };
+                let mut tau = vec![0.0; n];
+                if dense {
+                    passivity_rnea_kernel(
+                        &chain,
+                        &x,
+                        &v,
+                        &vr,
+                        &ar,
+                        true,
+                        false,
+                        &mut t,
+                        &mut tau,
+                        |i| l.subspaces[i],
+                    );
+                } else {
+                    passivity_rnea_kernel(
+                        &chain,
+                        &x,
+                        &v,
+                        &vr,
+                        &ar,
+                        true,
+                        false,
+                        &mut t,
+                        &mut tau,
+                        |_| RevoluteZ,
+                    );
+                }
+                taus.push(tau);
+            }
+            for (a, b) in taus[0].iter().zip(&taus[1]) {
+                close(*a, *b, "τ");
+            }
+        }
     }
 }

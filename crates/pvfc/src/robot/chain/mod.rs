@@ -372,6 +372,17 @@ impl Body {
         }
     }
 
+    /// [`Body::transform`] of a revolute joint about the body's z axis (`k_i = e_z`, unchecked):
+    /// `R = R_P R_z(q)`, whose first two columns mix `R_P`'s by `cos q`, `sin q`.
+    #[inline(always)]
+    pub(crate) fn transform_revolute_z<S: Real>(&self, q: S) -> Pose<S> {
+        let pr: Matrix3<S> = self.placement.r.map(c);
+        let (s, co) = q.sin_cos();
+        let (c0, c1) = (pr.column(0), pr.column(1));
+        let r = Matrix3::from_columns(&[c0 * co + c1 * s, c1 * co - c0 * s, pr.column(2).into()]);
+        Pose::new(self.placement.p.map(c), r)
+    }
+
     /// Motion subspace `S_i` (6-vector, body frame).
     pub(crate) fn subspace<S: Real>(&self) -> Vector6<S> {
         let k: Vector3<S> = self.axis.map(c);

@@ -2,7 +2,7 @@
 //! spatial inertias, the motion and force cross products, and the change of frame of a wrench.
 
 use super::RigidInertia;
-use crate::lie::{hat, Pose};
+use crate::lie::{adjoint_apply, hat, Pose};
 use crate::scalar::{c, Real};
 use nalgebra::{Matrix3, Vector3, Vector6};
 
@@ -45,15 +45,26 @@ impl<S: Real> SpatialInertia<S> {
     }
 
     /// The same inertia about the parent's origin, `x` the body's pose in the parent:
-    /// `h' = R h + m p`, `I_o' = R I_o Rᵀ − p̂ (Rh)^ − (Rh)^ p̂ − m p̂ p̂`.
+    /// `h' = R h + m p`, `I_o' = R I_o Rᵀ − p̂ (Rh)^ − (Rh)^ p̂ − m p̂ p̂`, the hat products by
+    /// `â b̂ = b aᵀ − (aᵀb) 1`: `I_o' = R I_o Rᵀ − Rh pᵀ − p (Rh + m p)ᵀ + (2 pᵀRh + m pᵀp) 1`.
     pub(crate) fn expressed_in_parent(&self, x: &Pose<S>) -> Self {
         let rh = x.r * self.h;
-        let ph = hat(&x.p);
-        let rhh = hat(&rh);
+        let p = &x.p;
+        let rhm = rh + p * self.m;
+        let diag = p.dot(&rh) * c::<S>(2.0) + p.norm_squared() * self.m;
+        let rir = x.r * self.i_o * x.r.transpose();
+        let i_o = Matrix3::from_fn(|a, b| {
+            let off = rir[(a, b)] - rh[a] * p[b] - p[a] * rhm[b];
+            if a == b {
+                off + diag
+            } else {
+                off
+            }
+        });
         Self {
             m: self.m,
-            h: rh + x.p * self.m,
-            i_o: x.r * self.i_o * x.r.transpose() - ph * rhh - rhh * ph - ph * ph * self.m,
+            h: rhm,
+            i_o,
         }
     }
 
@@ -93,47 +104,65 @@ pub(crate) fn force_to_parent<S: Real>(x: &Pose<S>, f: &Vector6<S>) -> Vector6<S
     stack(&rf, &(rn + x.p.cross(&rf)))
 }
 
-/// A joint's motion subspace `S` (body frame) in the products the reverse sweep takes.
-pub(crate) trait Subspace: Copy {
+/// A joint's motion subspace `S` (body frame) in the products the chain kernels take.
+pub(crate) trait Subspace<S: Real>: Copy {
     /// `S a`.
-    fn times(&self, a: f64) -> Vector6<f64>;
+    fn times(&self, a: S) -> Vector6<S>;
     /// `Sᵀ m`.
-    fn dot(&self, m: &Vector6<f64>) -> f64;
+    fn dot(&self, m: &Vector6<S>) -> S;
     /// `uᵀ (S ×* f)`.
-    fn dot_cross_force(&self, u: &Vector6<f64>, f: &Vector6<f64>) -> f64;
+    fn dot_cross_force(&self, u: &Vector6<S>, f: &Vector6<S>) -> S;
     /// `uᵀ (S × m)`.
-    fn dot_cross_motion(&self, u: &Vector6<f64>, m: &Vector6<f64>) -> f64;
+    fn dot_cross_motion(&self, u: &Vector6<S>, m: &Vector6<S>) -> S;
     /// `Sᵀ (a ×* f)`.
-    fn dot_of_cross_force(&self, a: &Vector6<f64>, f: &Vector6<f64>) -> f64;
+    fn dot_of_cross_force(&self, a: &Vector6<S>, f: &Vector6<S>) -> S;
     /// `(S a) ×* f`.
-    fn scaled_cross_force(&self, a: f64, f: &Vector6<f64>) -> Vector6<f64>;
+    fn scaled_cross_force(&self, a: S, f: &Vector6<S>) -> Vector6<S>;
+    /// `u × (S a)`.
+    fn cross_motion_by(&self, u: &Vector6<S>, a: S) -> Vector6<S>;
+    /// `I S`.
+    fn inertia_times(&self, inertia: &SpatialInertia<S>) -> Vector6<S>;
+    /// `Ad(g) S`.
+    fn moved(&self, g: &Pose<S>) -> Vector6<S>;
 }
 
 /// Any subspace, by the dense products.
-impl Subspace for Vector6<f64> {
+impl<S: Real> Subspace<S> for Vector6<S> {
     #[inline(always)]
-    fn times(&self, a: f64) -> Vector6<f64> {
+    fn times(&self, a: S) -> Vector6<S> {
         self * a
     }
     #[inline(always)]
-    fn dot(&self, m: &Vector6<f64>) -> f64 {
+    fn dot(&self, m: &Vector6<S>) -> S {
         Vector6::dot(self, m)
     }
     #[inline(always)]
-    fn dot_cross_force(&self, u: &Vector6<f64>, f: &Vector6<f64>) -> f64 {
+    fn dot_cross_force(&self, u: &Vector6<S>, f: &Vector6<S>) -> S {
         u.dot(&cross_force(self, f))
     }
     #[inline(always)]
-    fn dot_cross_motion(&self, u: &Vector6<f64>, m: &Vector6<f64>) -> f64 {
+    fn dot_cross_motion(&self, u: &Vector6<S>, m: &Vector6<S>) -> S {
         u.dot(&cross_motion(self, m))
     }
     #[inline(always)]
-    fn dot_of_cross_force(&self, a: &Vector6<f64>, f: &Vector6<f64>) -> f64 {
+    fn dot_of_cross_force(&self, a: &Vector6<S>, f: &Vector6<S>) -> S {
         Vector6::dot(self, &cross_force(a, f))
     }
     #[inline(always)]
-    fn scaled_cross_force(&self, a: f64, f: &Vector6<f64>) -> Vector6<f64> {
+    fn scaled_cross_force(&self, a: S, f: &Vector6<S>) -> Vector6<S> {
         cross_force(&(self * a), f)
+    }
+    #[inline(always)]
+    fn cross_motion_by(&self, u: &Vector6<S>, a: S) -> Vector6<S> {
+        cross_motion(u, &(self * a))
+    }
+    #[inline(always)]
+    fn inertia_times(&self, inertia: &SpatialInertia<S>) -> Vector6<S> {
+        inertia.apply(self)
+    }
+    #[inline(always)]
+    fn moved(&self, g: &Pose<S>) -> Vector6<S> {
+        adjoint_apply(g, self)
     }
 }
 
@@ -142,33 +171,54 @@ impl Subspace for Vector6<f64> {
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct RevoluteZ;
 
-impl Subspace for RevoluteZ {
+impl<S: Real> Subspace<S> for RevoluteZ {
     #[inline(always)]
-    fn times(&self, a: f64) -> Vector6<f64> {
-        Vector6::new(0.0, 0.0, 0.0, 0.0, 0.0, a)
+    fn times(&self, a: S) -> Vector6<S> {
+        let z = S::zero();
+        Vector6::new(z, z, z, z, z, a)
     }
     #[inline(always)]
-    fn dot(&self, m: &Vector6<f64>) -> f64 {
+    fn dot(&self, m: &Vector6<S>) -> S {
         m[5]
     }
     /// `S ×* f = [e_z × f; e_z × n]`.
     #[inline(always)]
-    fn dot_cross_force(&self, u: &Vector6<f64>, f: &Vector6<f64>) -> f64 {
+    fn dot_cross_force(&self, u: &Vector6<S>, f: &Vector6<S>) -> S {
         -(u[0] * f[1]) + u[1] * f[0] - u[3] * f[4] + u[4] * f[3]
     }
     /// `S × m = [e_z × v; e_z × ω]`.
     #[inline(always)]
-    fn dot_cross_motion(&self, u: &Vector6<f64>, m: &Vector6<f64>) -> f64 {
+    fn dot_cross_motion(&self, u: &Vector6<S>, m: &Vector6<S>) -> S {
         -(u[0] * m[1]) + u[1] * m[0] - u[3] * m[4] + u[4] * m[3]
     }
     /// The z row of `ω × n + v × f`.
     #[inline(always)]
-    fn dot_of_cross_force(&self, a: &Vector6<f64>, f: &Vector6<f64>) -> f64 {
+    fn dot_of_cross_force(&self, a: &Vector6<S>, f: &Vector6<S>) -> S {
         (a[3] * f[4] - a[4] * f[3]) + (a[0] * f[1] - a[1] * f[0])
     }
     #[inline(always)]
-    fn scaled_cross_force(&self, a: f64, f: &Vector6<f64>) -> Vector6<f64> {
-        Vector6::new(-(a * f[1]), a * f[0], 0.0, -(a * f[4]), a * f[3], 0.0)
+    fn scaled_cross_force(&self, a: S, f: &Vector6<S>) -> Vector6<S> {
+        let z = S::zero();
+        Vector6::new(-(a * f[1]), a * f[0], z, -(a * f[4]), a * f[3], z)
+    }
+    /// `[v × e_z a; ω × e_z a]`.
+    #[inline(always)]
+    fn cross_motion_by(&self, u: &Vector6<S>, a: S) -> Vector6<S> {
+        let z = S::zero();
+        Vector6::new(u[1] * a, -(u[0] * a), z, u[4] * a, -(u[3] * a), z)
+    }
+    /// `[−h × e_z; I_o e_z]`.
+    #[inline(always)]
+    fn inertia_times(&self, inertia: &SpatialInertia<S>) -> Vector6<S> {
+        let (h, i) = (&inertia.h, &inertia.i_o);
+        Vector6::new(-h[1], h[0], S::zero(), i[(0, 2)], i[(1, 2)], i[(2, 2)])
+    }
+    /// `[p × R e_z; R e_z]`.
+    #[inline(always)]
+    fn moved(&self, g: &Pose<S>) -> Vector6<S> {
+        let rz = g.r.column(2).into_owned();
+        let lin = g.p.cross(&rz);
+        Vector6::new(lin[0], lin[1], lin[2], rz[0], rz[1], rz[2])
     }
 }
 
@@ -233,13 +283,22 @@ mod tests {
         let r = RevoluteZ;
         let close = |x: f64, y: f64| assert!((x - y).abs() <= 1e-15 * (1.0 + y.abs()), "{x} {y}");
         close(r.dot(&m), Subspace::dot(&s, &m));
+        for k in 0..6 {
+            close(r.cross_motion_by(&u, 0.7)[k], s.cross_motion_by(&u, 0.7)[k]);
+        }
+        let inertia = SpatialInertia::from_rigid(&rigid());
+        let g = pose();
+        for k in 0..6 {
+            close(r.inertia_times(&inertia)[k], s.inertia_times(&inertia)[k]);
+            close(r.moved(&g)[k], s.moved(&g)[k]);
+        }
         close(r.dot_cross_force(&u, &m), s.dot_cross_force(&u, &m));
         close(r.dot_cross_motion(&u, &m), s.dot_cross_motion(&u, &m));
         close(r.dot_of_cross_force(&a, &m), s.dot_of_cross_force(&a, &m));
         for k in 0..6 {
-            close(r.times(0.7)[k], s.times(0.7)[k]);
+            close(r.times(0.7f64)[k], s.times(0.7)[k]);
             close(
-                r.scaled_cross_force(0.7, &m)[k],
+                r.scaled_cross_force(0.7f64, &m)[k],
                 s.scaled_cross_force(0.7, &m)[k],
             );
         }
