@@ -2,7 +2,6 @@
 //! prediction (model §8.3), and the reverse-mode derivatives of the quaternion functions the OCP
 //! uses.
 
-use super::TAYLOR_THETA_SQ;
 use crate::scalar::{c, re, Real};
 use nalgebra::{Matrix3, Vector3};
 
@@ -17,21 +16,37 @@ pub fn mul<S: Real>(a: &[S; 4], b: &[S; 4]) -> [S; 4] {
     ]
 }
 
-/// `exp` of a rotation vector `ω`: `[cos(θ/2), sin(θ/2) ω/θ]`, Taylor branch near 0.
+/// Below this `θ²` (θ < 0.1 rad) the quaternion exponential and its coefficients use their
+/// power series in `θ²`, whose first omitted term is below 3e-17 relative there: a prediction
+/// step turns by far less, so the step needs no sine, cosine, square root or division.
+const SERIES_THETA_SQ: f64 = 1e-2;
+
+/// `(cos(θ/2), sin(θ/2)/θ)` from `t2 = θ²`: the series below [`SERIES_THETA_SQ`] (Horner form),
+/// libm above.
 #[inline(always)]
-pub fn exp<S: Real>(w: &Vector3<S>) -> [S; 4] {
-    let t2 = w.dot(w);
-    let (cw, sw) = if re(t2) < TAYLOR_THETA_SQ {
-        // cos(θ/2) = 1 − θ²/8 + θ⁴/384, sin(θ/2)/θ = 1/2 − θ²/48 + θ⁴/3840.
-        (
-            S::one() - t2 / c::<S>(8.0) + t2 * t2 / c::<S>(384.0),
-            c::<S>(0.5) - t2 / c::<S>(48.0) + t2 * t2 / c::<S>(3840.0),
-        )
+fn half_angle<S: Real>(t2: S) -> (S, S) {
+    if re(t2) < SERIES_THETA_SQ {
+        // cos(θ/2) = Σ (−1)ᵏ θ²ᵏ / (4ᵏ (2k)!), sin(θ/2)/θ = Σ (−1)ᵏ θ²ᵏ / (2²ᵏ⁺¹ (2k+1)!).
+        let cw = S::one()
+            + t2 * (c::<S>(-1.0 / 8.0)
+                + t2 * (c::<S>(1.0 / 384.0)
+                    + t2 * (c::<S>(-1.0 / 46080.0) + t2 * c::<S>(1.0 / 10321920.0))));
+        let sh = c::<S>(0.5)
+            + t2 * (c::<S>(-1.0 / 48.0)
+                + t2 * (c::<S>(1.0 / 3840.0)
+                    + t2 * (c::<S>(-1.0 / 645120.0) + t2 * c::<S>(1.0 / 185794560.0))));
+        (cw, sh)
     } else {
         let th = t2.sqrt();
-        let half = th * c::<S>(0.5);
-        (half.cos(), half.sin() / th)
-    };
+        let (s, co) = (th * c::<S>(0.5)).sin_cos();
+        (co, s / th)
+    }
+}
+
+/// `exp` of a rotation vector `ω`: `[cos(θ/2), sin(θ/2) ω/θ]`, by its series near 0.
+#[inline(always)]
+pub fn exp<S: Real>(w: &Vector3<S>) -> [S; 4] {
+    let (cw, sw) = half_angle(w.dot(w));
     [cw, w[0] * sw, w[1] * sw, w[2] * sw]
 }
 
@@ -87,20 +102,22 @@ pub fn phi<S: Real>(q: &[S; 4]) -> S {
 }
 
 /// `exp(φ)` and the coefficients `(sh, g)` of its derivative, `sh = sin(θ/2)/θ`,
-/// `g = sh'(θ)/θ`, from one sine/cosine pair (the Taylor branch near θ = 0 and the values of
-/// [`exp`]: the step of the OCP keeps them for its adjoint, [`exp_vjp`]).
+/// `g = sh'(θ)/θ = (½θ cos(θ/2) − sin(θ/2))/θ³` (the values of [`exp`]; the step of the OCP
+/// keeps them for its adjoint, [`exp_vjp`]). Below [`SERIES_THETA_SQ`] `g` is its series too,
+/// which also avoids the closed form's cancellation near 0.
 #[inline(always)]
 pub fn exp_with_coefficients<S: Real>(phi: &Vector3<S>) -> ([S; 4], (S, S)) {
     let t2 = phi.dot(phi);
-    let (cw, sh, g) = if re(t2) < TAYLOR_THETA_SQ {
-        (
-            S::one() - t2 / c::<S>(8.0) + t2 * t2 / c::<S>(384.0),
-            c::<S>(0.5) - t2 / c::<S>(48.0) + t2 * t2 / c::<S>(3840.0),
-            c::<S>(-1.0 / 24.0) + t2 / c::<S>(960.0),
-        )
+    let (cw, sh, g) = if re(t2) < SERIES_THETA_SQ {
+        let (cw, sh) = half_angle(t2);
+        // g = Σ_{k≥1} (−1)ᵏ 2k θ²⁽ᵏ⁻¹⁾ / (2²ᵏ⁺¹ (2k+1)!).
+        let g = c::<S>(-1.0 / 24.0)
+            + t2 * (c::<S>(1.0 / 960.0)
+                + t2 * (c::<S>(-1.0 / 107520.0) + t2 * c::<S>(1.0 / 23224320.0)));
+        (cw, sh, g)
     } else {
         let th = t2.sqrt();
-        let (s, co) = (th / c::<S>(2.0)).sin_cos();
+        let (s, co) = (th * c::<S>(0.5)).sin_cos();
         (co, s / th, (c::<S>(0.5) * th * co - s) / (th * t2))
     };
     ([cw, phi[0] * sh, phi[1] * sh, phi[2] * sh], (sh, g))
@@ -117,12 +134,14 @@ pub fn exp_vjp(phi: &Vector3<f64>, (sh, g): &(f64, f64), mu: &[f64; 4]) -> Vecto
 /// Adds `∇_Q [ȳᵀ e_R(Q)]`, `e_R = 2 w v / N`, `N = |Q|²`.
 #[inline(always)]
 pub fn rotation_error_vjp(q: &[f64; 4], bar: &Vector3<f64>, out: &mut [f64; 4]) {
-    let n = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
+    // One division (1/N) instead of five: the products differ only at round-off.
+    let inv_n = 1.0 / (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
     let bv = bar[0] * q[1] + bar[1] * q[2] + bar[2] * q[3];
-    let common = 4.0 * q[0] * bv / (n * n);
-    out[0] += 2.0 * bv / n - common * q[0];
+    let common = 4.0 * q[0] * bv * (inv_n * inv_n);
+    out[0] += 2.0 * bv * inv_n - common * q[0];
+    let w = 2.0 * q[0] * inv_n;
     for k in 0..3 {
-        out[1 + k] += 2.0 * q[0] * bar[k] / n - common * q[1 + k];
+        out[1 + k] += w * bar[k] - common * q[1 + k];
     }
 }
 
@@ -131,9 +150,68 @@ pub fn rotation_error_vjp(q: &[f64; 4], bar: &Vector3<f64>, out: &mut [f64; 4]) 
 pub fn phi_vjp(q: &[f64; 4], weight: f64, out: &mut [f64; 4]) {
     let v2 = q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
     let n = q[0] * q[0] + v2;
-    let n2 = n * n;
-    out[0] += weight * (-4.0 * q[0] * v2 / n2);
+    // One division (weight/N²) instead of four.
+    let s = weight / (n * n);
+    out[0] += -4.0 * q[0] * v2 * s;
+    let w = 4.0 * q[0] * q[0] * s;
     for k in 0..3 {
-        out[1 + k] += weight * 4.0 * q[1 + k] * q[0] * q[0] / n2;
+        out[1 + k] += w * q[1 + k];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The closed forms of `(cos(θ/2), sin(θ/2)/θ, g)`, the reference above the series' range.
+    fn closed(t2: f64) -> (f64, f64, f64) {
+        let th = t2.sqrt();
+        let (s, co) = (0.5 * th).sin_cos();
+        (co, s / th, (0.5 * th * co - s) / (th * t2))
+    }
+
+    #[test]
+    fn the_series_agree_with_the_closed_forms_to_round_off() {
+        // From where the closed form of g is still accurate (its cancellation costs ≈ ulp/θ²)
+        // up to the series' limit, and just past it (the closed forms).
+        for k in 0..=400 {
+            let t2 = 1e-4 * (SERIES_THETA_SQ / 1e-4).powf(k as f64 / 400.0) * (1.0 - 1e-12);
+            let phi = Vector3::new(0.6, -0.48, 0.64) * t2.sqrt();
+            let (e, (sh, g)) = exp_with_coefficients(&phi);
+            let (co, sh_ref, g_ref) = closed(t2);
+            assert!((e[0] - co).abs() <= 2.0 * f64::EPSILON, "cos at θ² = {t2}");
+            assert!(
+                (sh - sh_ref).abs() <= 4.0 * f64::EPSILON * sh_ref,
+                "sh at θ² = {t2}"
+            );
+            // The closed form of g cancels ½θ cos − sin ≈ −θ³/24 out of terms ≈ θ/2: its own
+            // error is ≈ 12 ε/θ² relative, which the tolerance allows (the series' is ≈ ε).
+            let g_tol = (16.0 / t2 + 4.0) * f64::EPSILON * g_ref.abs();
+            assert!((g - g_ref).abs() <= g_tol, "g at θ² = {t2}: {g} vs {g_ref}");
+            assert_eq!(exp(&phi), e, "exp and exp_with_coefficients at θ² = {t2}");
+        }
+    }
+
+    #[test]
+    fn the_exponential_is_a_unit_quaternion_on_both_sides_of_the_series_limit() {
+        for t2 in [
+            1e-12,
+            1e-6,
+            0.5 * SERIES_THETA_SQ,
+            SERIES_THETA_SQ,
+            0.3,
+            4.0,
+        ] {
+            let w = Vector3::new(0.36, 0.48, -0.8) * f64::sqrt(t2);
+            let q = exp(&w);
+            let n = q.iter().map(|v| v * v).sum::<f64>();
+            assert!(
+                (n - 1.0).abs() < 4.0 * f64::EPSILON,
+                "|Q|² = {n} at θ² = {t2}"
+            );
+            // The axis is ω's, the angle θ.
+            let half = q[0].acos();
+            assert!((2.0 * half - t2.sqrt()).abs() < 1e-7, "angle at θ² = {t2}");
+        }
     }
 }

@@ -179,6 +179,8 @@ impl<S: Real, const N: usize> State<S, N> {
     #[inline(always)]
     pub fn read(x: &[S]) -> Self {
         let l = Self::LAYOUT;
+        // One length check: the fields' constant ranges then need none of their own.
+        let x = &x[..l.quat_ee().end];
         Self {
             q: SVector::from_column_slice(&x[l.q()]),
             xi: SVector::from_column_slice(&x[l.xi()]),
@@ -193,6 +195,7 @@ impl<S: Real, const N: usize> State<S, N> {
     #[inline(always)]
     pub fn write(&self, x: &mut [S]) {
         let l = Self::LAYOUT;
+        let x = &mut x[..l.quat_ee().end];
         x[l.q()].copy_from_slice(self.q.as_slice());
         x[l.xi()].copy_from_slice(self.xi.as_slice());
         x[l.p_ec()].copy_from_slice(self.p_ec.as_slice());
@@ -230,6 +233,7 @@ impl<S: Real, const N: usize> Input<S, N> {
     #[inline(always)]
     pub fn read(u: &[S]) -> Self {
         let e = Self::LAYOUT.u_e().start;
+        let u = &u[..e + 6];
         Self {
             u_xi: SVector::from_column_slice(&u[Self::LAYOUT.u_xi()]),
             u_c: Vector6::from_column_slice(&u[Self::LAYOUT.u_c()]),
@@ -242,6 +246,7 @@ impl<S: Real, const N: usize> Input<S, N> {
     #[inline(always)]
     pub fn write(&self, u: &mut [S]) {
         let e = Self::LAYOUT.u_e().start;
+        let u = &mut u[..e + 6];
         u[Self::LAYOUT.u_xi()].copy_from_slice(self.u_xi.as_slice());
         u[Self::LAYOUT.u_c()].copy_from_slice(self.u_c.as_slice());
         u[e..e + 3].copy_from_slice(self.u_e_v.as_slice());

@@ -71,7 +71,8 @@ impl<S: Real, const N: usize> Spd<S, N> {
                 inv[(0, 1)] = -m[(0, 1)];
                 inv[(1, 0)] = -m[(1, 0)];
                 inv[(1, 1)] = m[(0, 0)];
-                Some(Self::Inverse(inv / det))
+                // One division: the entries times 1/det (round-off apart, inv / det).
+                Some(Self::Inverse(inv * (S::one() / det)))
             }
             _ => m.cholesky().map(Self::Cholesky),
         }
@@ -661,18 +662,24 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         }
         // (∂s/∂u)/Δτ = b_u/Δτ + 2 R u, written once (writing b_u and reading it back stalls on
         // the narrow stores).
+        // Part by part at constant offsets, so that no entry needs a bounds check of its own.
         let inv_dt = 1.0 / dt;
-        let parts: [&[f64]; 4] = [
-            b_u_xi.as_slice(),
-            b_uc.as_slice(),
-            b_ue_v.as_slice(),
-            b_ue_w.as_slice(),
+        let (gu, u, r) = (&mut gu[..N + 12], &u[..N + 12], &wt.r[..N + 12]);
+        let parts: [(usize, &[f64]); 4] = [
+            (0, b_u_xi.as_slice()),
+            (N, b_uc.as_slice()),
+            (N + 6, b_ue_v.as_slice()),
+            (N + 9, b_ue_w.as_slice()),
         ];
-        let mut i = 0;
-        for part in parts {
-            for &b in part {
-                gu[i] = b * inv_dt + 2.0 * wt.r[i] * u[i];
-                i += 1;
+        for (at, part) in parts {
+            let end = at + part.len();
+            for (((g, &b), &u), &r) in gu[at..end]
+                .iter_mut()
+                .zip(part)
+                .zip(&u[at..end])
+                .zip(&r[at..end])
+            {
+                *g = b * inv_dt + 2.0 * r * u;
             }
         }
     }
