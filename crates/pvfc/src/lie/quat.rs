@@ -103,7 +103,7 @@ pub fn phi<S: Real>(q: &[S; 4]) -> S {
 
 /// `exp(φ)` and the coefficients `(sh, g)` of its derivative, `sh = sin(θ/2)/θ`,
 /// `g = sh'(θ)/θ = (½θ cos(θ/2) − sin(θ/2))/θ³` (the values of [`exp`]; the step of the OCP
-/// keeps them for its adjoint, [`exp_vjp`]). Below [`SERIES_THETA_SQ`] `g` is its series too,
+/// keeps them for its adjoint, [`exp_vjp`]). Below θ² = 1e-2 `g` is its series too,
 /// which also avoids the closed form's cancellation near 0.
 #[inline(always)]
 pub fn exp_with_coefficients<S: Real>(phi: &Vector3<S>) -> ([S; 4], (S, S)) {
