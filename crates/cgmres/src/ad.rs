@@ -257,7 +257,7 @@ impl AdScratch {
 
 /// Stage gradient: the user's hand-written path if it answers, else AD.
 #[allow(clippy::too_many_arguments)]
-#[inline]
+#[inline(always)]
 pub(crate) fn stage_gradient<P: OcpProblem>(
     p: &P,
     ad: &mut AdScratch,

@@ -53,7 +53,7 @@ pub(crate) fn add_bound_terms(bounds: &[InputBound], nu: usize, z: &[f64], f: &m
 /// included): the stage gradient (hand-written or AD), then the constraints' share — or both in
 /// the problem's fused pass.
 #[allow(clippy::too_many_arguments)]
-#[inline]
+#[inline(always)]
 fn stage_gradients<P: OcpProblem>(
     p: &P,
     ad: &mut AdScratch,
@@ -139,8 +139,48 @@ impl<P: OcpProblem> Core<P> {
     ///
     /// `xs`, `ls` hold `(N+1)·n_x` values, `f` holds `N·n_z`; `off = (o^x_0..o^x_{N−1},
     /// o^λ_1..o^λ_N)`, each `N·n_x`.
+    ///
+    /// Runs the AVX build where [`crate::simd`] chooses it (bitwise the same values).
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn sweep(
+        &mut self,
+        u: &[f64],
+        x0: &[f64],
+        t: f64,
+        off: Option<(&[f64], &[f64])>,
+        xs: &mut [f64],
+        ls: &mut [f64],
+        f: &mut [f64],
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if crate::simd::use_avx() {
+            // SAFETY: `use_avx` checked that the CPU supports AVX.
+            return unsafe { self.sweep_avx(u, x0, t, off, xs, ls, f) };
+        }
+        self.sweep_kernel(u, x0, t, off, xs, ls, f);
+    }
+
+    /// [`Core::sweep`] compiled for AVX (with the problem's stage functions inlined into it).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    #[allow(clippy::too_many_arguments)]
+    fn sweep_avx(
+        &mut self,
+        u: &[f64],
+        x0: &[f64],
+        t: f64,
+        off: Option<(&[f64], &[f64])>,
+        xs: &mut [f64],
+        ls: &mut [f64],
+        f: &mut [f64],
+    ) {
+        self.sweep_kernel(u, x0, t, off, xs, ls, f);
+    }
+
+    /// The body of [`Core::sweep`].
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn sweep_kernel(
         &mut self,
         u: &[f64],
         x0: &[f64],
@@ -210,7 +250,49 @@ impl<P: OcpProblem> Core<P> {
     /// `F^x_i = Φ(t_i, x_i, u_i, Δτ) − x_{i+1}`, `F^λ_i = ∂s_i/∂x − λ_i` (`1 ≤ i < N`),
     /// `F^λ_N = ∂φ/∂x(x_N)ᵀ − λ_N`, and `F_i` as in [`Core::sweep`].
     #[allow(clippy::too_many_arguments)]
+    ///
+    /// Runs the AVX build where [`crate::simd`] chooses it (bitwise the same values).
     pub(crate) fn ms_residual(
+        &mut self,
+        u: &[f64],
+        x0: &[f64],
+        t: f64,
+        xs_ms: &[f64],
+        ls_ms: &[f64],
+        fx: &mut [f64],
+        fl: &mut [f64],
+        f: &mut [f64],
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if crate::simd::use_avx() {
+            // SAFETY: `use_avx` checked that the CPU supports AVX.
+            return unsafe { self.ms_residual_avx(u, x0, t, xs_ms, ls_ms, fx, fl, f) };
+        }
+        self.ms_residual_kernel(u, x0, t, xs_ms, ls_ms, fx, fl, f);
+    }
+
+    /// [`Core::ms_residual`] compiled for AVX.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    #[allow(clippy::too_many_arguments)]
+    fn ms_residual_avx(
+        &mut self,
+        u: &[f64],
+        x0: &[f64],
+        t: f64,
+        xs_ms: &[f64],
+        ls_ms: &[f64],
+        fx: &mut [f64],
+        fl: &mut [f64],
+        f: &mut [f64],
+    ) {
+        self.ms_residual_kernel(u, x0, t, xs_ms, ls_ms, fx, fl, f);
+    }
+
+    /// The body of [`Core::ms_residual`].
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn ms_residual_kernel(
         &mut self,
         u: &[f64],
         x0: &[f64],

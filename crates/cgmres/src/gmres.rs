@@ -27,6 +27,8 @@ pub(crate) struct Gmres {
     g: Vec<f64>,
     y: Vec<f64>,
     w: Vec<f64>,
+    /// The new Hessenberg column's projections (scratch of [`orthogonalise`]).
+    col: Vec<f64>,
     /// Dot products and norms with four independent partial sums ([`dot`]) instead of the
     /// serial sum: the real-time update's GMRES. The Newton solves keep the serial sum, whose
     /// round-off their tolerance tests were set against.
@@ -53,10 +55,156 @@ fn norm_with(lanes: bool, a: &[f64]) -> f64 {
     }
 }
 
+/// Runs the AVX build of a kernel where [`crate::simd`] chooses it, else the portable one
+/// (bitwise the same results).
+macro_rules! dispatch {
+    ($kernel:ident($($arg:expr),*)) => {{
+        #[cfg(target_arch = "x86_64")]
+        {
+            if crate::simd::use_avx() {
+                // SAFETY: `use_avx` checked that the CPU supports AVX.
+                return unsafe { avx::$kernel($($arg),*) };
+            }
+        }
+        $kernel($($arg),*)
+    }};
+}
+
 /// `aᵀb` with four independent partial sums (lanes `k mod 4`), so that the compiler can keep
 /// them in one vector register instead of a serial chain of additions.
 #[inline]
 fn dot(a: &[f64], b: &[f64]) -> f64 {
+    dispatch!(dot_kernel(a, b))
+}
+
+/// The AVX builds of the kernels (see `dispatch!`): the portable loops with the four lanes in
+/// one 256-bit register, written with intrinsics (the compiler keeps two 128-bit ones).
+#[cfg(target_arch = "x86_64")]
+mod avx {
+    use std::arch::x86_64::{
+        __m256d, _mm256_add_pd, _mm256_loadu_pd, _mm256_mul_pd, _mm256_set1_pd, _mm256_setzero_pd,
+        _mm256_storeu_pd, _mm256_sub_pd,
+    };
+
+    /// A chunk of four entries (from `chunks_exact(4)`) as a register.
+    #[inline(always)]
+    fn load(chunk: &[f64]) -> __m256d {
+        let chunk: &[f64; 4] = chunk.try_into().expect("a chunk of four");
+        // SAFETY: `chunk` holds four f64; the load is unaligned.
+        unsafe { _mm256_loadu_pd(chunk.as_ptr()) }
+    }
+
+    /// A register into a chunk of four entries (from `chunks_exact_mut(4)`).
+    #[inline(always)]
+    fn store(chunk: &mut [f64], v: __m256d) {
+        let chunk: &mut [f64; 4] = chunk.try_into().expect("a chunk of four");
+        // SAFETY: `chunk` holds four f64; the store is unaligned.
+        unsafe { _mm256_storeu_pd(chunk.as_mut_ptr(), v) }
+    }
+
+    /// The portable kernels' final sum of the lanes, `(a₀ + a₂) + (a₁ + a₃)`.
+    #[inline(always)]
+    fn lanes_sum(acc: __m256d) -> f64 {
+        let mut l = [0.0f64; 4];
+        store(&mut l, acc);
+        (l[0] + l[2]) + (l[1] + l[3])
+    }
+
+    /// [`super::dot_kernel`] for AVX.
+    #[target_feature(enable = "avx")]
+    pub(super) fn dot_kernel(a: &[f64], b: &[f64]) -> f64 {
+        let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+        let (ra, rb) = (ca.remainder(), cb.remainder());
+        let mut acc = _mm256_setzero_pd();
+        for (x, y) in ca.zip(cb) {
+            acc = _mm256_add_pd(acc, _mm256_mul_pd(load(x), load(y)));
+        }
+        let mut tail = 0.0;
+        for (x, y) in ra.iter().zip(rb) {
+            tail += x * y;
+        }
+        lanes_sum(acc) + tail
+    }
+
+    /// [`super::sub_scaled_then_dot_kernel`] for AVX.
+    #[target_feature(enable = "avx")]
+    fn sub_scaled_then_dot_kernel(w: &mut [f64], h: f64, v: &[f64], u: Option<&[f64]>) -> f64 {
+        let hv = _mm256_set1_pd(h);
+        let mut acc = _mm256_setzero_pd();
+        let mut tail = 0.0;
+        let (mut cw, cv) = (w.chunks_exact_mut(4), v.chunks_exact(4));
+        let rv = cv.remainder();
+        match u {
+            Some(u) => {
+                let cu = u.chunks_exact(4);
+                let ru = cu.remainder();
+                for ((x, y), z) in (&mut cw).zip(cv).zip(cu) {
+                    let xn = _mm256_sub_pd(load(x), _mm256_mul_pd(hv, load(y)));
+                    store(x, xn);
+                    acc = _mm256_add_pd(acc, _mm256_mul_pd(xn, load(z)));
+                }
+                for ((x, &y), &z) in cw.into_remainder().iter_mut().zip(rv).zip(ru) {
+                    *x -= h * y;
+                    tail += *x * z;
+                }
+            }
+            None => {
+                for (x, y) in (&mut cw).zip(cv) {
+                    let xn = _mm256_sub_pd(load(x), _mm256_mul_pd(hv, load(y)));
+                    store(x, xn);
+                    acc = _mm256_add_pd(acc, _mm256_mul_pd(xn, xn));
+                }
+                for (x, &y) in cw.into_remainder().iter_mut().zip(rv) {
+                    *x -= h * y;
+                    tail += *x * *x;
+                }
+            }
+        }
+        lanes_sum(acc) + tail
+    }
+
+    /// [`super::orthogonalise_kernel`] for AVX.
+    #[target_feature(enable = "avx")]
+    pub(super) fn orthogonalise_kernel(
+        w: &mut [f64],
+        basis: &[f64],
+        n: usize,
+        h: &mut [f64],
+    ) -> f64 {
+        super::gram_schmidt(
+            w,
+            basis,
+            n,
+            h,
+            |a, b| dot_kernel(a, b),
+            |w, h, v, u| sub_scaled_then_dot_kernel(w, h, v, u),
+        )
+    }
+
+    /// [`super::add_combination_kernel`] for AVX.
+    #[target_feature(enable = "avx")]
+    pub(super) fn add_combination_kernel(x: &mut [f64], basis: &[f64], y: &[f64]) {
+        let n = x.len();
+        if n == 0 {
+            return;
+        }
+        for (&yj, vj) in y.iter().zip(basis.chunks_exact(n)) {
+            let yv = _mm256_set1_pd(yj);
+            let (mut cx, cv) = (x.chunks_exact_mut(4), vj.chunks_exact(4));
+            let rv = cv.remainder();
+            for (a, b) in (&mut cx).zip(cv) {
+                store(a, _mm256_add_pd(load(a), _mm256_mul_pd(yv, load(b))));
+            }
+            for (xi, &vi) in cx.into_remainder().iter_mut().zip(rv) {
+                *xi += yj * vi;
+            }
+        }
+    }
+}
+
+/// The body of [`dot`].
+#[inline(always)]
+fn dot_kernel(a: &[f64], b: &[f64]) -> f64 {
     debug_assert_eq!(a.len(), b.len());
     let mut acc = [0.0f64; 4];
     let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
@@ -73,13 +221,11 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     (acc[0] + acc[2]) + (acc[1] + acc[3]) + tail
 }
 
-/// `w ← w − h v`, then [`dot`]`(w, u)` (or `dot(w, w)` without `u`) in the same pass over `w`:
-/// modified Gram–Schmidt's update by one basis vector fused with its projection on the next
-/// (or the new vector's norm). The same operations in the same order as the two passes (each
-/// lane `k mod 4` accumulates its products in turn), so the same values; one pass over `w`
-/// instead of two, and the dot product's chain of additions overlaps the update.
-#[inline]
-fn sub_scaled_then_dot(w: &mut [f64], h: f64, v: &[f64], u: Option<&[f64]>) -> f64 {
+/// `w ← w − h v`, then `wᵀu` (or `wᵀw` without `u`) in the same pass, with [`dot`]'s partial
+/// sums: one Gram–Schmidt update fused with the next projection. Bitwise the values of the two
+/// separate passes.
+#[inline(always)]
+fn sub_scaled_then_dot_kernel(w: &mut [f64], h: f64, v: &[f64], u: Option<&[f64]>) -> f64 {
     debug_assert_eq!(w.len(), v.len());
     let mut acc = [0.0f64; 4];
     let mut tail = 0.0;
@@ -117,6 +263,61 @@ fn sub_scaled_then_dot(w: &mut [f64], h: f64, v: &[f64], u: Option<&[f64]>) -> f
     (acc[0] + acc[2]) + (acc[1] + acc[3]) + tail
 }
 
+/// Modified Gram–Schmidt of `w` against the `k + 1 = h.len()` basis vectors at the start of
+/// `basis` (length `n` each), each update fused with the next projection: the projections into
+/// `h`, `w` left orthogonal to them; returns `‖w‖²`.
+#[inline]
+fn orthogonalise(w: &mut [f64], basis: &[f64], n: usize, h: &mut [f64]) -> f64 {
+    dispatch!(orthogonalise_kernel(w, basis, n, h))
+}
+
+/// The body of [`orthogonalise`].
+#[inline(always)]
+fn orthogonalise_kernel(w: &mut [f64], basis: &[f64], n: usize, h: &mut [f64]) -> f64 {
+    gram_schmidt(w, basis, n, h, dot_kernel, sub_scaled_then_dot_kernel)
+}
+
+/// [`orthogonalise`] with the kernels `dot` and `sub_scaled_then_dot` of one build.
+#[inline(always)]
+fn gram_schmidt(
+    w: &mut [f64],
+    basis: &[f64],
+    n: usize,
+    h: &mut [f64],
+    dot: impl Fn(&[f64], &[f64]) -> f64,
+    sub_scaled_then_dot: impl Fn(&mut [f64], f64, &[f64], Option<&[f64]>) -> f64,
+) -> f64 {
+    let k = h.len() - 1;
+    let mut hjk = dot(w, &basis[..n]);
+    for j in 0..=k {
+        h[j] = hjk;
+        let next = (j < k).then(|| &basis[(j + 1) * n..(j + 2) * n]);
+        hjk = sub_scaled_then_dot(w, hjk, &basis[j * n..(j + 1) * n], next);
+    }
+    hjk
+}
+
+/// `x ← x + Σ_j y_j v_j`, the basis vectors `v_j` of length `x.len()` at the start of `basis`
+/// (one per entry of `y`), added one after the other.
+#[inline]
+fn add_combination(x: &mut [f64], basis: &[f64], y: &[f64]) {
+    dispatch!(add_combination_kernel(x, basis, y))
+}
+
+/// The body of [`add_combination`].
+#[inline(always)]
+fn add_combination_kernel(x: &mut [f64], basis: &[f64], y: &[f64]) {
+    let n = x.len();
+    if n == 0 {
+        return;
+    }
+    for (&yj, vj) in y.iter().zip(basis.chunks_exact(n)) {
+        for (xi, &vi) in x.iter_mut().zip(vj) {
+            *xi += yj * vi;
+        }
+    }
+}
+
 /// `a ← a · s`.
 #[inline]
 fn scale_by(a: &mut [f64], s: f64) {
@@ -146,6 +347,7 @@ impl Gmres {
             g: vec![0.0; kmax + 1],
             y: vec![0.0; kmax],
             w: vec![0.0; n],
+            col: vec![0.0; kmax + 1],
             lanes: false,
         }
     }
@@ -211,13 +413,12 @@ impl Gmres {
             // Modified Gram–Schmidt.
             let hnext = if lanes {
                 // Each update fused with the next projection (or the norm): the same values.
-                let mut hjk = dot(&self.w, &done[..n]);
-                for j in 0..=k {
+                let col = &mut self.col[..=k];
+                let w_sq = orthogonalise(&mut self.w, done, n, col);
+                for (j, &hjk) in col.iter().enumerate() {
                     self.hess[j * kmax + k] = hjk;
-                    let next = (j < k).then(|| &done[(j + 1) * n..(j + 2) * n]);
-                    hjk = sub_scaled_then_dot(&mut self.w, hjk, &done[j * n..(j + 1) * n], next);
                 }
-                hjk.sqrt()
+                w_sq.sqrt()
             } else {
                 for j in 0..=k {
                     let vj = &done[j * n..(j + 1) * n];
@@ -280,12 +481,7 @@ impl Gmres {
             let d = self.hess[i * kmax + i];
             self.y[i] = if d != 0.0 { s / d } else { 0.0 };
         }
-        for j in 0..k {
-            let yj = self.y[j];
-            for (xi, &vi) in x.iter_mut().zip(&self.basis[j * n..(j + 1) * n]) {
-                *xi += yj * vi;
-            }
-        }
+        add_combination(x, &self.basis, &self.y[..k]);
         GmresOutcome {
             iterations: k,
             residual: res / scale,
@@ -329,7 +525,7 @@ mod tests {
             two.iter_mut().zip(&v).for_each(|(a, b)| *a -= h * b);
             for next in [Some(&u[..]), None] {
                 let mut w = w0.clone();
-                let fused = sub_scaled_then_dot(&mut w, h, &v, next);
+                let fused = sub_scaled_then_dot_kernel(&mut w, h, &v, next);
                 let expected = dot(&two, next.unwrap_or(&two));
                 assert_eq!(w, two, "n = {n}: the update differs");
                 assert_eq!(
@@ -338,6 +534,74 @@ mod tests {
                     "n = {n}: {fused} vs {expected}"
                 );
             }
+        }
+    }
+
+    /// The AVX builds give bitwise the portable builds' values (a run reproduces across
+    /// machines), for every remainder length and basis size.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx_kernels_match_the_portable_ones_bitwise() {
+        if !std::arch::is_x86_feature_detected!("avx") {
+            eprintln!("no AVX on this CPU: only the portable kernels run");
+            return;
+        }
+        for n in [0, 1, 3, 4, 5, 7, 8, 13, 41, 280] {
+            let basis: Vec<f64> = (0..4 * n)
+                .map(|k| (0.37 * k as f64).sin() / (1.0 + 0.01 * k as f64))
+                .collect();
+            let w0: Vec<f64> = (0..n).map(|k| (1.3 * k as f64).cos() + 0.2).collect();
+            let b: Vec<f64> = (0..n).map(|k| 1.0 / (1.0 + k as f64)).collect();
+            // SAFETY: AVX is available (checked above).
+            let avx_dot = unsafe { avx::dot_kernel(&w0, &b) };
+            assert_eq!(
+                avx_dot.to_bits(),
+                dot_kernel(&w0, &b).to_bits(),
+                "dot, n = {n}"
+            );
+            for k in 0..4 {
+                let (mut w_p, mut w_a) = (w0.clone(), w0.clone());
+                let (mut h_p, mut h_a) = (vec![0.0; k + 1], vec![0.0; k + 1]);
+                let sq_p = orthogonalise_kernel(&mut w_p, &basis, n, &mut h_p);
+                // SAFETY: as above.
+                let sq_a = unsafe { avx::orthogonalise_kernel(&mut w_a, &basis, n, &mut h_a) };
+                assert_eq!(sq_p.to_bits(), sq_a.to_bits(), "‖w‖², n = {n}, k = {k}");
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&h_p), bits(&h_a), "projections, n = {n}, k = {k}");
+                assert_eq!(bits(&w_p), bits(&w_a), "w, n = {n}, k = {k}");
+                let y: Vec<f64> = (0..=k).map(|j| 0.5 - 0.3 * j as f64).collect();
+                let (mut x_p, mut x_a) = (b.clone(), b.clone());
+                add_combination_kernel(&mut x_p, &basis, &y);
+                // SAFETY: as above.
+                unsafe { avx::add_combination_kernel(&mut x_a, &basis, &y) };
+                assert_eq!(bits(&x_p), bits(&x_a), "x + V y, n = {n}, k = {k}");
+            }
+        }
+    }
+
+    /// The fused Gram–Schmidt gives the values of the textbook loop (separate projection and
+    /// update passes), bitwise.
+    #[test]
+    fn orthogonalise_matches_the_separate_passes_bitwise() {
+        let n = 23;
+        let basis: Vec<f64> = (0..4 * n).map(|k| (0.61 * k as f64).cos()).collect();
+        let w0: Vec<f64> = (0..n).map(|k| (0.2 * k as f64).sin() + 1.0).collect();
+        for k in 0..4 {
+            let mut w = w0.clone();
+            let mut h = vec![0.0; k + 1];
+            let sq = orthogonalise(&mut w, &basis, n, &mut h);
+            let mut two = w0.clone();
+            for (j, hj) in h.iter().enumerate() {
+                let vj = &basis[j * n..(j + 1) * n];
+                assert_eq!(
+                    hj.to_bits(),
+                    dot_kernel(&two, vj).to_bits(),
+                    "h[{j}], k = {k}"
+                );
+                two.iter_mut().zip(vj).for_each(|(a, b)| *a -= hj * b);
+            }
+            assert_eq!(w, two, "k = {k}");
+            assert_eq!(sq.to_bits(), dot_kernel(&two, &two).to_bits(), "k = {k}");
         }
     }
 

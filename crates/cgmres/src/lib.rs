@@ -231,6 +231,7 @@ mod lanczos;
 mod objective;
 mod problem;
 mod settings;
+pub mod simd;
 mod solver;
 mod trust_region;
 

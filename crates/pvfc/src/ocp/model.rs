@@ -744,6 +744,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
 
     /// [`OcpProblem::step`], keeping the forward quantities (and the predicted torque of the
     /// limits) for the stage's gradient and constraints.
+    #[inline(always)]
     fn step_recorded(
         &self,
         _t: f64,
@@ -764,6 +765,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         }
     }
 
+    #[inline(always)]
     fn stage_gradient_recorded(
         &self,
         _t: f64,
@@ -788,6 +790,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
     /// The stage gradient and the constraints' `Δτ Σ_j w_j ∇c_j` in one reverse pass: the
     /// constraints' seeds join the stage's adjoints before the shared tail (`q̇ = ξ + d`,
     /// `d = J_b† a`, `J_b`, `Ad(g_d⁻¹)ᵀ e_c`), which then runs once.
+    #[inline(always)]
     fn stage_gradient_constrained_recorded(
         &self,
         _t: f64,

@@ -1,0 +1,39 @@
+//! Run-time choice of the instruction set for the hot loops: where the CPU has AVX, the sweeps
+//! and the GMRES vector kernels run a build compiled for AVX (three-operand instructions,
+//! 256-bit registers), else the portable (SSE2) build of the same code.
+//!
+//! Both builds perform the same IEEE operations in the same order: AVX adds no fused
+//! multiply–add, and the compiler may not reassociate floating-point arithmetic. A run therefore
+//! gives bitwise the same numbers on either build, and so on any x86-64 machine (checked by
+//! tests that run both builds).
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Set by [`force_portable`].
+static PORTABLE: AtomicBool = AtomicBool::new(false);
+
+/// Whether the AVX builds run: the CPU has AVX (checked at run time, cached by std) and
+/// [`force_portable`] is off.
+#[inline]
+pub(crate) fn use_avx() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        !PORTABLE.load(Ordering::Relaxed) && std::arch::is_x86_feature_detected!("avx")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Runs the portable (SSE2) builds even where the CPU has AVX (`true`), or lets the CPU choose
+/// again (`false`). Process-wide. The results are bitwise the same either way (module docs):
+/// this exists to test that, and to time the two builds against each other.
+pub fn force_portable(portable: bool) {
+    PORTABLE.store(portable, Ordering::Relaxed);
+}
+
+/// Whether the AVX builds are in use (see [`force_portable`]).
+pub fn avx_in_use() -> bool {
+    use_avx()
+}
