@@ -295,7 +295,10 @@ struct Forward<A: FixedArm<N>, S: Real, const N: usize> {
 #[derive(Clone, Debug)]
 pub struct StageRecord<A: FixedArm<N>, const N: usize> {
     forward: Option<Forward<A, f64, N>>,
+    /// The predicted torque and its tape, written in place once allocated (valid with
+    /// `has_torque`).
     torque: Option<(SVector<f64, N>, A::Tape<f64>)>,
+    has_torque: bool,
     /// The exponentials of the two pose steps at the sweep's `Δτ`, for their adjoint.
     pose_exps: [PoseExp<f64>; 2],
 }
@@ -305,8 +308,16 @@ impl<A: FixedArm<N>, const N: usize> Default for StageRecord<A, N> {
         Self {
             forward: None,
             torque: None,
+            has_torque: false,
             pose_exps: [([1.0, 0.0, 0.0, 0.0], (0.5, -1.0 / 24.0)); 2],
         }
+    }
+}
+
+impl<A: FixedArm<N>, const N: usize> StageRecord<A, N> {
+    /// The predicted torque and its tape, if this sweep's stage has them.
+    fn torque(&self) -> Option<&(SVector<f64, N>, A::Tape<f64>)> {
+        self.torque.as_ref().filter(|_| self.has_torque)
     }
 }
 
@@ -426,8 +437,33 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         let (m_c, tape) = self
             .arm
             .torque_pass(&f.kin, &f.tape, &f.mass, &f.dq, &f.d, &a_d);
+        (Self::torque_from(f, lim, m_c), tape)
+    }
+
+    /// [`Self::predicted_torque`] with the tape written into `tape`.
+    fn predicted_torque_into(
+        &self,
+        f: &Forward<A, f64, N>,
+        x: &[f64],
+        lim: &OcpLimits,
+        tape: &mut A::Tape<f64>,
+    ) -> SVector<f64, N> {
+        let a_d = (f.d - Self::previous_reference(x)) * (1.0 / lim.step);
+        let m_c = self
+            .arm
+            .torque_pass_into(&f.kin, &f.tape, &f.mass, &f.dq, &f.d, &a_d, tape);
+        Self::torque_from(f, lim, m_c)
+    }
+
+    /// `τ = J_bᵀβ + u_ξ + m_c + g` with `m_c = M a_d + C(q, q̇) d`.
+    #[inline(always)]
+    fn torque_from<S: Real>(
+        f: &Forward<A, S, N>,
+        lim: &OcpLimits,
+        m_c: SVector<S, N>,
+    ) -> SVector<S, N> {
         let g = SVector::<S, N>::from_iterator(lim.gravity.iter().map(|v| c::<S>(*v)));
-        (f.jb.transpose() * f.beta_ec + f.u.u_xi + m_c + g, tape)
+        f.jb.transpose() * f.beta_ec + f.u.u_xi + m_c + g
     }
 
     /// The step Φ from a stage's forward quantities (model §8.3): Euler on q, ξ and p,
@@ -597,19 +633,24 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
 
         // ξ̇ = M⁻¹ r, r = −C(q, q̇)ξ + J_bᵀ β + u_ξ; M and C enter through σ = b_rᵀ(Mξ̇ + Cξ).
         let b_r = f.m.solve(&(l.xi * dt));
-        let (sq, sv, sw) = self
-            .arm
-            .dynamics_vjp(&f.kin, &f.tape, &f.dq, &f.x.xi, &f.dxi, &b_r);
-        let mut b_q = -sq;
-        b_dq -= sv;
-        b_xi -= sw;
+        // With torque limits, σ's reverse sweep runs within the torque's (constraint_adjoint).
+        let fused = constraints.as_ref().is_some_and(|s| s.lim.has_torque);
+        let mut b_q = SVector::<f64, N>::zeros();
+        if !fused {
+            let (sq, sv, sw) = self
+                .arm
+                .dynamics_vjp(&f.kin, &f.tape, &f.dq, &f.x.xi, &f.dxi, &b_r);
+            b_q = -sq;
+            b_dq -= sv;
+            b_xi -= sw;
+        }
         // The constraints' share (the fused pass), seeded with Δτ w_j; the torque's u_ξ and
         // J_bᵀβ terms join r's through the adjoint of u_ξ.
         let mut b_u_xi = b_r;
         let mut b_d_constraints = SVector::<f64, N>::zeros();
         let mut b_delay = SVector::<f64, N>::zeros();
         if let Some(seeds) = constraints {
-            let ca = self.constraint_adjoint(f, seeds, dt);
+            let ca = self.constraint_adjoint(f, seeds, dt, fused.then_some(&b_r));
             b_q += ca.b_q;
             b_dq += ca.b_dq;
             b_xi += ca.b_xi;
@@ -754,13 +795,18 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         record: &mut StageRecord<A, N>,
     ) {
         record.forward = self.forward(x, u);
-        record.torque = None;
+        record.has_torque = false;
         let Some(f) = &record.forward else {
             return write_nan(xn);
         };
         record.pose_exps = self.step_from(f, x, dt, xn);
         if let Some(lim) = self.limits.as_ref().filter(|l| l.has_torque) {
-            record.torque = Some(self.predicted_torque(f, x, lim));
+            // In the record's storage once it has some (no tape built and moved).
+            match &mut record.torque {
+                Some((tau, tape)) => *tau = self.predicted_torque_into(f, x, lim, tape),
+                None => record.torque = Some(self.predicted_torque(f, x, lim)),
+            }
+            record.has_torque = true;
         }
     }
 
@@ -803,7 +849,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let (Some(lim), Some(f)) = (&self.limits, &record.forward) else {
             return false;
         };
-        let torque_tape = record.torque.as_ref().map(|t| &t.1);
+        let torque_tape = record.torque().map(|t| &t.1);
         if dt <= 0.0 || (lim.has_torque && torque_tape.is_none()) {
             return false;
         }
@@ -829,7 +875,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let Some(f) = &record.forward else {
             return write_nan(out);
         };
-        let tau = record.torque.as_ref().map_or_else(SVector::zeros, |t| t.0);
+        let tau = record.torque().map_or_else(SVector::zeros, |t| t.0);
         Self::constraints_from(f, x, lim, &tau, out);
     }
 
@@ -853,7 +899,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
             lim,
             x,
             w,
-            torque_tape: record.torque.as_ref().map(|t| &t.1),
+            torque_tape: record.torque().map(|t| &t.1),
         };
         self.constraint_vjp_from(f, seeds, gx, gu);
         true
@@ -1002,13 +1048,16 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
     /// pass: their seeds on `q`, `q̇`, `ξ` (the start speed `ξ + q̇_d⁻`), `q̇_d⁻` and the torque,
     /// and the torque's reverse pass (`τ = J_bᵀβ + u_ξ + M a_d + C(q, q̇) d + g`,
     /// `a_d = (d − q̇_d⁻)/Δτ_s`) into `q`, `q̇`, `d` and `q̇_d⁻`. The torque's `u_ξ` and `J_bᵀβ`
-    /// terms are left to the caller (`b_tau`).
+    /// terms are left to the caller (`b_tau`). With `stage_b_r` (torque limits), the stage's
+    /// `−∇σ`, `σ = b_rᵀ(Mξ̇ + Cξ)`, is added to `b_q`, `b_dq`, `b_xi`, its reverse sweep fused
+    /// with the torque's ([`FixedArm::dynamics_torque_vjp`], seed `−b_r`).
     #[inline(always)]
     fn constraint_adjoint(
         &self,
         f: &Forward<A, f64, N>,
         seeds: ConstraintSeeds<'_, A, N>,
         scale: f64,
+        stage_b_r: Option<&SVector<f64, N>>,
     ) -> ConstraintAdjoint<N> {
         let ConstraintSeeds {
             lim,
@@ -1040,11 +1089,27 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         if lim.has_torque {
             let a_d = (f.d - Self::previous_reference(x)) / lim.step;
             let tape = torque_tape.expect("the torque pass's tape with torque limits");
-            let (sq, sv, sw) = self
-                .arm
-                .torque_vjp(&f.kin, tape, &f.dq, &f.d, &a_d, &ca.b_tau);
-            ca.b_q += sq;
-            ca.b_dq += sv;
+            let sw = if let Some(b_r) = stage_b_r {
+                let [gq, gv, gxi, gd] = self.arm.dynamics_torque_vjp(
+                    &f.kin,
+                    &f.tape,
+                    tape,
+                    &f.dq,
+                    (&f.x.xi, &f.dxi, &-b_r),
+                    (&f.d, &a_d, &ca.b_tau),
+                );
+                ca.b_q += gq;
+                ca.b_dq += gv;
+                ca.b_xi += gxi;
+                gd
+            } else {
+                let (sq, sv, sw) = self
+                    .arm
+                    .torque_vjp(&f.kin, &f.tape, tape, &f.dq, &f.d, &a_d, &ca.b_tau);
+                ca.b_q += sq;
+                ca.b_dq += sv;
+                sw
+            };
             let mb = f.mass * ca.b_tau / lim.step;
             ca.b_d += sw + mb;
             ca.b_delay -= mb;
@@ -1063,7 +1128,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         gu: &mut [f64],
     ) {
         let has_torque = seeds.lim.has_torque;
-        let ca = self.constraint_adjoint(f, seeds, 1.0);
+        let ca = self.constraint_adjoint(f, seeds, 1.0, None);
         let l = super::layout::Layout::new(N);
         for i in 0..N {
             gx[Self::DELAY + i] += ca.b_delay[i];

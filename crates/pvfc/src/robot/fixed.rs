@@ -36,8 +36,8 @@ pub trait FixedArm<const N: usize>: Clone + Send + Sync + std::fmt::Debug {
     fn kinetic<S: Real>(&self, k: &Self::Kinematics<S>, xi: &SVector<S, N>) -> S;
 
     /// `M(q) a + C(q, v) w` and the tape of that pass, for the `v` of an earlier
-    /// [`FixedArm::coriolis_pass`] (its tape `same_v`, whose body velocities a chain reuses);
-    /// `mass = M(q)`. Its gradient is [`FixedArm::torque_vjp`]'s.
+    /// [`FixedArm::coriolis_pass`] with `w'` (its tape `same_v`, whose body velocities a chain
+    /// reuses) and `w = v − w'`; `mass = M(q)`. Its gradient is [`FixedArm::torque_vjp`]'s.
     #[allow(clippy::too_many_arguments)]
     fn torque_pass<S: Real>(
         &self,
@@ -53,6 +53,25 @@ pub trait FixedArm<const N: usize>: Clone + Send + Sync + std::fmt::Debug {
         (mass * a + c_w, tape)
     }
 
+    /// [`FixedArm::torque_pass`] with its tape written into `tape` (a stage record's, reused
+    /// across sweeps); `tape` may keep what the pass shares with `same_v`, which
+    /// [`FixedArm::torque_vjp`] is given too.
+    #[allow(clippy::too_many_arguments)]
+    fn torque_pass_into<S: Real>(
+        &self,
+        k: &Self::Kinematics<S>,
+        same_v: &Self::Tape<S>,
+        mass: &SMatrix<S, N, N>,
+        v: &SVector<S, N>,
+        w: &SVector<S, N>,
+        a: &SVector<S, N>,
+        tape: &mut Self::Tape<S>,
+    ) -> SVector<S, N> {
+        let (tau, t) = self.torque_pass(k, same_v, mass, v, w, a);
+        *tape = t;
+        tau
+    }
+
     /// The gradient `(∂σ/∂q, ∂σ/∂v, ∂σ/∂w)` of `σ = bᵀ (M(q) a + C(q, v) w)` at the point of a
     /// [`FixedArm::coriolis_pass`] pass with this `v`, `w` (its `tape`).
     #[allow(clippy::type_complexity)]
@@ -66,18 +85,38 @@ pub trait FixedArm<const N: usize>: Clone + Send + Sync + std::fmt::Debug {
         b: &SVector<f64, N>,
     ) -> (SVector<f64, N>, SVector<f64, N>, SVector<f64, N>);
     /// [`FixedArm::dynamics_vjp`] at the tape of a [`FixedArm::torque_pass`] with this `v`, `w`,
-    /// `a`.
-    #[allow(clippy::type_complexity)]
+    /// `a` (on the tape `same_v`).
+    #[allow(clippy::type_complexity, clippy::too_many_arguments)]
     fn torque_vjp(
         &self,
         k: &Self::Kinematics<f64>,
+        same_v: &Self::Tape<f64>,
         tape: &Self::Tape<f64>,
         v: &SVector<f64, N>,
         w: &SVector<f64, N>,
         a: &SVector<f64, N>,
         b: &SVector<f64, N>,
     ) -> (SVector<f64, N>, SVector<f64, N>, SVector<f64, N>) {
+        let _ = same_v;
         self.dynamics_vjp(k, tape, v, w, a, b)
+    }
+
+    /// [`FixedArm::dynamics_vjp`] at `tape` with `(w, a, b)` plus [`FixedArm::torque_vjp`] at
+    /// `torque_tape` (a [`FixedArm::torque_pass`] on `tape`) with `(w₂, a₂, b₂)`, the same `v`:
+    /// `[∂/∂q, ∂/∂v, ∂/∂w, ∂/∂w₂]` of `σ₁ + σ₂`.
+    #[allow(clippy::type_complexity)]
+    fn dynamics_torque_vjp(
+        &self,
+        k: &Self::Kinematics<f64>,
+        tape: &Self::Tape<f64>,
+        torque_tape: &Self::Tape<f64>,
+        v: &SVector<f64, N>,
+        (w, a, b): (&SVector<f64, N>, &SVector<f64, N>, &SVector<f64, N>),
+        (w2, a2, b2): (&SVector<f64, N>, &SVector<f64, N>, &SVector<f64, N>),
+    ) -> [SVector<f64, N>; 4] {
+        let (q1, v1, g1) = self.dynamics_vjp(k, tape, v, w, a, b);
+        let (q2, v2, g2) = self.torque_vjp(k, tape, torque_tape, v, w2, a2, b2);
+        [q1 + q2, v1 + v2, g1, g2]
     }
     /// `∇_q ⟨B, J_b(q)⟩` (Frobenius product), given `jb = J_b(q)`.
     fn jacobian_vjp(

@@ -138,10 +138,21 @@ pub(crate) struct RneaTapeRef<'a> {
     pub f: &'a [Vector6<f64>],
 }
 
+/// The body quantities of an earlier pass at the same `q` and `v` (its tape's `v`, `v_r`,
+/// `I v`, `I v_r`), for a pass with `v_r = v − v'_r` (`v'_r` the earlier pass's): `v_i` and
+/// `I_i v_i` are read, and `v_r,i = v_i − v'_r,i`, `I_i v_r,i = I_i v_i − I_i v'_r,i` follow by
+/// linearity (`v_r,i = J_i v_r`) instead of by the recursion.
+pub(crate) struct SameV<'a, S: Real> {
+    pub v: &'a [Vector6<S>],
+    pub vr: &'a [Vector6<S>],
+    pub iv: &'a [Vector6<S>],
+    pub ivr: &'a [Vector6<S>],
+}
+
 /// Passivity RNEA from the joint transforms: `τ = M(q) a_r + C(q, v) v_r (+ g(q))` into `tau`,
 /// the body quantities into `t` (module docs of [`crate::robot::chain`]). With `gravity` the base
-/// accelerates at `a_0 = [−g; 0]`. With `v_on_tape`, `t.v` and `t.iv` already hold the `v_i`,
-/// `I_i v_i` of this `q`, `v` (an earlier pass's), and are read instead of recomputed.
+/// accelerates at `a_0 = [−g; 0]`. With `given_v` ([`SameV`]), `v_r` is not read and `t.v`,
+/// `t.iv` are not written.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub(crate) fn passivity_rnea_into<S: Real>(
@@ -151,17 +162,17 @@ pub(crate) fn passivity_rnea_into<S: Real>(
     v_r: &[S],
     a_r: &[S],
     gravity: bool,
-    v_on_tape: bool,
+    given_v: Option<&SameV<'_, S>>,
     t: &mut RneaTape<'_, S>,
     tau: &mut [S],
 ) {
     let l = chain.links(x.len());
     if chain.revolute_z() {
-        passivity_rnea_kernel(chain, x, v, v_r, a_r, gravity, v_on_tape, t, tau, |_| {
+        passivity_rnea_kernel(chain, x, v, v_r, a_r, gravity, given_v, t, tau, |_| {
             RevoluteZ
         });
     } else {
-        passivity_rnea_kernel(chain, x, v, v_r, a_r, gravity, v_on_tape, t, tau, |i| {
+        passivity_rnea_kernel(chain, x, v, v_r, a_r, gravity, given_v, t, tau, |i| {
             l.subspaces[i].map(c::<S>)
         });
     }
@@ -177,7 +188,7 @@ fn passivity_rnea_kernel<S: Real, A: Subspace<S>>(
     v_r: &[S],
     a_r: &[S],
     gravity: bool,
-    v_on_tape: bool,
+    given_v: Option<&SameV<'_, S>>,
     t: &mut RneaTape<'_, S>,
     tau: &mut [S],
     axis: impl Fn(usize) -> A,
@@ -193,16 +204,20 @@ fn passivity_rnea_kernel<S: Real, A: Subspace<S>>(
     };
     for i in 0..n {
         let s = axis(i);
-        let sv = s.times(v[i]);
-        let vrp = if i == 0 { z } else { t.vr[i - 1] };
-        let vi = if v_on_tape {
-            t.v[i]
-        } else if i == 0 {
-            sv
+        let inertia = l.spatial[i].lift::<S>();
+        let (vi, vri, iv, ivr) = if let Some(g) = given_v {
+            (g.v[i], g.v[i] - g.vr[i], g.iv[i], g.iv[i] - g.ivr[i])
         } else {
-            adjoint_inv_apply(&x[i], &t.v[i - 1]) + sv
+            let sv = s.times(v[i]);
+            let vrp = if i == 0 { z } else { t.vr[i - 1] };
+            let vi = if i == 0 {
+                sv
+            } else {
+                adjoint_inv_apply(&x[i], &t.v[i - 1]) + sv
+            };
+            let vri = adjoint_inv_apply(&x[i], &vrp) + s.times(v_r[i]);
+            (vi, vri, inertia.apply(&vi), inertia.apply(&vri))
         };
-        let vri = adjoint_inv_apply(&x[i], &vrp) + s.times(v_r[i]);
         let ap = if i == 0 && !gravity {
             z
         } else {
@@ -210,22 +225,17 @@ fn passivity_rnea_kernel<S: Real, A: Subspace<S>>(
         };
         // a_i = X⁻¹ a_{i−1} + S a_r + v_r,i × S v_i  (= J_i a_r + J̇_i v_r).
         let ai = ap + s.times(a_r[i]) + s.cross_motion_by(&vri, v[i]);
-        let inertia = l.spatial[i].lift::<S>();
         // f = I a + B(v) v_r, B(v) w = ½ (v ×* I w + w ×* I v + I (v × w)).
-        let iv = if v_on_tape {
-            t.iv[i]
-        } else {
-            inertia.apply(&vi)
-        };
-        let ivr = inertia.apply(&vri);
         let b = (cross_force(&vi, &ivr)
             + cross_force(&vri, &iv)
             + inertia.apply(&cross_motion(&vi, &vri)))
             * half;
         t.f[i] = inertia.apply(&ai) + b;
-        t.v[i] = vi;
+        if given_v.is_none() {
+            t.v[i] = vi;
+            t.iv[i] = iv;
+        }
         t.vr[i] = vri;
-        t.iv[i] = iv;
         t.ivr[i] = ivr;
         t.ap[i] = ap;
         a_prev = ai;
@@ -239,45 +249,24 @@ fn passivity_rnea_kernel<S: Real, A: Subspace<S>>(
     }
 }
 
-/// The `X_i⁻¹ a_{i−1}` and `F_i` of a pass with `a_r = ar` into `ap`, `f`, from the tape `t` of
-/// the same pass with `a_r = 0`, by linearity in `a_r`: `Δa_i = X_i⁻¹ Δa_{i−1} + S_i a_r,i`,
-/// `ΔF_i = I_i Δa_i + X_{i+1}⁻ᵀ ΔF_{i+1}`.
-#[inline(always)]
-pub(crate) fn rnea_add_acceleration(
-    chain: &SerialChain,
-    x: &[Pose<f64>],
-    t: &RneaTapeRef<'_>,
-    ar: &[f64],
-    ap: &mut [Vector6<f64>],
-    f: &mut [Vector6<f64>],
-) {
-    let n = x.len();
-    let l = chain.links(n);
-    // Δa_i is kept in f[i] until the backward loop replaces it by F_i.
-    for i in 0..n {
-        let mut da = l.subspaces[i] * ar[i];
-        if i > 0 {
-            let moved = adjoint_inv_apply(&x[i], &f[i - 1]);
-            ap[i] = t.ap[i] + moved;
-            da += moved;
-        } else {
-            ap[i] = t.ap[i];
-        }
-        f[i] = da;
-    }
-    let mut df = Vector6::zeros();
-    for i in (0..n).rev() {
-        if i + 1 < n {
-            df = force_to_parent(&x[i + 1], &df);
-        }
-        df += l.spatial[i].apply(&f[i]);
-        f[i] = t.f[i] + df;
-    }
+/// A second reverse sweep fused into [`rnea_vjp_into`]: `σ₂ = b₂ᵀ τ` at another pass with the
+/// same `q` and `v` (its tape `t`, whose `v`, `iv` are not read: the first tape's are), its
+/// `∂σ₂/∂v_r` into `gvr`; `∂σ₂/∂q` and `∂σ₂/∂v` are added to the first sweep's. The chain of
+/// `∂/∂v_i`, linear in the seeds and the same in both passes, runs once for their sum. `bf` is
+/// scratch.
+pub(crate) struct SecondSweep<'s, 't> {
+    pub t: &'s RneaTapeRef<'t>,
+    pub b: &'s [f64],
+    pub bf: &'s mut [Vector6<f64>],
+    pub gvr: &'s mut [f64],
 }
 
 /// Reverse sweep of [`passivity_rnea_into`] (gravity-free or not: `g` enters only through the
 /// tape): `(∂σ/∂q, ∂σ/∂v, ∂σ/∂v_r)` of `σ = bᵀ τ(q, v, v_r, a_r)` into `gq`, `gv`, `gvr`;
-/// `bf` is scratch.
+/// `bf`, `dap` are scratch. With `ar`, the tape `t` is that of the same pass with `a_r = 0`
+/// and the sweep is at `a_r = ar`: its `X_i⁻¹ a_{i−1}` and `F_i` follow by linearity,
+/// `Δa_i = X_i⁻¹ Δa_{i−1} + S_i a_r,i`, `ΔF_i = I_i Δa_i + X_{i+1}⁻ᵀ ΔF_{i+1}`. With `second`,
+/// a second seed's sweep runs in the same pass ([`SecondSweep`]).
 ///
 /// `b_F_i = X_i⁻¹ b_F_{i−1} + S_i b_i` (`= J_i b`); each use of `X_i⁻¹` contributes
 /// `∂(X_i⁻¹ m)/∂q_i = −S_i × X_i⁻¹ m` and each `X_i⁻ᵀ F`, `X_i⁻ᵀ (S_i ×* F)`.
@@ -287,18 +276,25 @@ pub(crate) fn rnea_vjp_into(
     chain: &SerialChain,
     x: &[Pose<f64>],
     t: &RneaTapeRef<'_>,
+    ar: Option<&[f64]>,
     v: &[f64],
     b: &[f64],
     bf: &mut [Vector6<f64>],
+    dap: &mut [Vector6<f64>],
     gq: &mut [f64],
     gv: &mut [f64],
     gvr: &mut [f64],
+    second: Option<SecondSweep<'_, '_>>,
 ) {
     let l = chain.links(x.len());
     if chain.revolute_z() {
-        rnea_vjp_kernel(chain, x, t, v, b, bf, gq, gv, gvr, |_| RevoluteZ);
+        rnea_vjp_kernel(chain, x, t, ar, v, b, bf, dap, gq, gv, gvr, second, |_| {
+            RevoluteZ
+        });
     } else {
-        rnea_vjp_kernel(chain, x, t, v, b, bf, gq, gv, gvr, |i| l.subspaces[i]);
+        rnea_vjp_kernel(chain, x, t, ar, v, b, bf, dap, gq, gv, gvr, second, |i| {
+            l.subspaces[i]
+        });
     }
 }
 
@@ -309,42 +305,82 @@ fn rnea_vjp_kernel<A: Subspace<f64>>(
     chain: &SerialChain,
     x: &[Pose<f64>],
     t: &RneaTapeRef<'_>,
+    ar: Option<&[f64]>,
     v: &[f64],
     b: &[f64],
     bf: &mut [Vector6<f64>],
+    dap: &mut [Vector6<f64>],
     gq: &mut [f64],
     gv: &mut [f64],
     gvr: &mut [f64],
+    mut second: Option<SecondSweep<'_, '_>>,
     axis: impl Fn(usize) -> A,
 ) {
     let n = x.len();
     let l = chain.links(n);
     let z = Vector6::zeros();
+    // Δa_i, carried forward.
+    let mut da = z;
     for i in 0..n {
-        let own = axis(i).times(b[i]);
+        let s = axis(i);
+        let own = s.times(b[i]);
         bf[i] = if i == 0 {
             own
         } else {
             adjoint_inv_apply(&x[i], &bf[i - 1]) + own
         };
+        if let Some(sw) = second.as_mut() {
+            let own = s.times(sw.b[i]);
+            sw.bf[i] = if i == 0 {
+                own
+            } else {
+                adjoint_inv_apply(&x[i], &sw.bf[i - 1]) + own
+            };
+        }
+        if let Some(ar) = ar {
+            let moved = if i == 0 {
+                z
+            } else {
+                adjoint_inv_apply(&x[i], &da)
+            };
+            dap[i] = moved;
+            da = s.times(ar[i]) + moved;
+        }
     }
     gq.iter_mut().for_each(|g| *g = 0.0);
     gv.iter_mut().for_each(|g| *g = 0.0);
     gvr.iter_mut().for_each(|g| *g = 0.0);
+    if let Some(sw) = second.as_mut() {
+        sw.gvr.iter_mut().for_each(|g| *g = 0.0);
+    }
     let (mut ba_c, mut bv_c, mut bvr_c) = (z, z, z);
+    let (mut ba2_c, mut bvr2_c) = (z, z);
+    // ΔF_i, carried backward.
+    let mut df = z;
     for i in (0..n).rev() {
         let s = axis(i);
+        let inertia = &l.spatial[i];
+        // F_i and X_i⁻¹ a_{i−1} of the pass at a_r = ar.
+        let (fi, api) = match ar {
+            Some(ar) => {
+                if i + 1 < n {
+                    df = force_to_parent(&x[i + 1], &df);
+                }
+                df += inertia.apply(&(s.times(ar[i]) + dap[i]));
+                (t.f[i] + df, t.ap[i] + dap[i])
+            }
+            None => (t.f[i], t.ap[i]),
+        };
         let y = bf[i];
         // F_{i−1} += X_i⁻ᵀ F_i.
         if i > 0 {
-            gq[i] += s.dot_cross_force(&(y - s.times(b[i])), &t.f[i]);
+            gq[i] += s.dot_cross_force(&(y - s.times(b[i])), &fi);
         }
-        let inertia = &l.spatial[i];
         let iy = inertia.apply(&y);
         let (vi, vri) = (t.v[i], t.vr[i]);
         // f_i = I a_i + B(v_i) v_r,i (I v_i, I v_r,i from the tape).
         let ba = ba_c + iy;
-        let bv = bv_c
+        let mut bv = bv_c
             + (-cross_force(&y, &t.ivr[i])
                 + inertia.apply(&cross_motion(&y, &vri))
                 + cross_force(&vri, &iy))
@@ -357,7 +393,36 @@ fn rnea_vjp_kernel<A: Subspace<f64>>(
         // a_i = X_i⁻¹ a_{i−1} + S a_r + v_r,i × S v_i.
         bvr += s.scaled_cross_force(v[i], &ba);
         gv[i] -= s.dot_of_cross_force(&vri, &ba);
-        gq[i] -= s.dot_cross_motion(&ba, &t.ap[i]);
+        gq[i] -= s.dot_cross_motion(&ba, &api);
+        // The second seed: the same steps on its own chains of ∂/∂a_i and ∂/∂v_r,i.
+        if let Some(sw) = second.as_mut() {
+            let t2 = sw.t;
+            let y2 = sw.bf[i];
+            if i > 0 {
+                gq[i] += s.dot_cross_force(&(y2 - s.times(sw.b[i])), &t2.f[i]);
+            }
+            let iy2 = inertia.apply(&y2);
+            let vr2 = t2.vr[i];
+            let ba2 = ba2_c + iy2;
+            bv += (-cross_force(&y2, &t2.ivr[i])
+                + inertia.apply(&cross_motion(&y2, &vr2))
+                + cross_force(&vr2, &iy2))
+                * 0.5;
+            let mut bvr2 = bvr2_c
+                + (inertia.apply(&cross_motion(&y2, &vi))
+                    - cross_force(&y2, &t.iv[i])
+                    - cross_force(&vi, &iy2))
+                    * 0.5;
+            bvr2 += s.scaled_cross_force(v[i], &ba2);
+            gv[i] -= s.dot_of_cross_force(&vr2, &ba2);
+            gq[i] -= s.dot_cross_motion(&ba2, &t2.ap[i]);
+            sw.gvr[i] += s.dot(&bvr2);
+            gq[i] -= s.dot_cross_motion(&bvr2, &vr2);
+            if i > 0 {
+                ba2_c = force_to_parent(&x[i], &ba2);
+                bvr2_c = force_to_parent(&x[i], &bvr2);
+            }
+        }
         // v_i = X_i⁻¹ v_{i−1} + S v, v_r,i likewise.
         gv[i] += s.dot(&bv);
         gvr[i] += s.dot(&bvr);
@@ -460,7 +525,7 @@ impl<S: Real> ChainData<S> {
             v_r.as_slice(),
             a_r.as_slice(),
             gravity,
-            false,
+            None,
             &mut tape,
             self.tau.as_mut_slice(),
         );
@@ -700,7 +765,7 @@ mod tests {
                         &vr,
                         &ar,
                         true,
-                        false,
+                        None,
                         &mut t,
                         &mut tau,
                         |i| l.subspaces[i],
@@ -713,7 +778,7 @@ mod tests {
                         &vr,
                         &ar,
                         true,
-                        false,
+                        None,
                         &mut t,
                         &mut tau,
                         |_| RevoluteZ,
@@ -723,6 +788,184 @@ mod tests {
             }
             for (a, b) in taus[0].iter().zip(&taus[1]) {
                 close(*a, *b, "τ");
+            }
+        }
+    }
+
+    /// The reverse sweep at `a_r = ar` from the tape of the `a_r = 0` pass, and with a second
+    /// seed fused in, give the separate sweeps' values (the dense and the z-axis kernels).
+    #[test]
+    fn fused_reverse_sweeps_match_the_separate_ones() {
+        type Buffers = Vec<Vec<Vector6<f64>>>;
+        fn pass<A: Subspace<f64>>(
+            chain: &SerialChain,
+            x: &[Pose<f64>],
+            (v, vr, ar): (&[f64], &[f64], &[f64]),
+            given: Option<&Buffers>,
+            axis: impl Fn(usize) -> A,
+        ) -> Buffers {
+            let n = x.len();
+            let mut bufs = vec![vec![Vector6::zeros(); n]; 6];
+            if let Some(g) = given {
+                bufs[0] = g[0].clone();
+                bufs[2] = g[2].clone();
+            }
+            let [bv, bvr, biv, bivr, bap, bf] = &mut bufs[..] else {
+                unreachable!()
+            };
+            let mut t = RneaTape {
+                v: bv,
+                vr: bvr,
+                iv: biv,
+                ivr: bivr,
+                ap: bap,
+                f: bf,
+            };
+            let mut tau = vec![0.0; n];
+            let given = given.map(|g| SameV {
+                v: &g[0],
+                vr: &g[1],
+                iv: &g[2],
+                ivr: &g[3],
+            });
+            passivity_rnea_kernel(
+                chain,
+                x,
+                v,
+                vr,
+                ar,
+                false,
+                given.as_ref(),
+                &mut t,
+                &mut tau,
+                axis,
+            );
+            bufs.push(tau.iter().map(|&t| Vector6::repeat(t)).collect());
+            bufs
+        }
+        fn view(b: &Buffers) -> RneaTapeRef<'_> {
+            RneaTapeRef {
+                v: &b[0],
+                vr: &b[1],
+                iv: &b[2],
+                ivr: &b[3],
+                ap: &b[4],
+                f: &b[5],
+            }
+        }
+        #[allow(clippy::too_many_arguments)]
+        fn sweep<A: Subspace<f64>>(
+            chain: &SerialChain,
+            x: &[Pose<f64>],
+            t: &Buffers,
+            ar: Option<&[f64]>,
+            v: &[f64],
+            b: &[f64],
+            second: Option<(&Buffers, &[f64], &mut [f64])>,
+            axis: impl Fn(usize) -> A,
+        ) -> [Vec<f64>; 3] {
+            let n = x.len();
+            let (mut bf, mut bf2, mut dap) = (
+                vec![Vector6::zeros(); n],
+                vec![Vector6::zeros(); n],
+                vec![Vector6::zeros(); n],
+            );
+            let (mut gq, mut gv, mut gvr) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+            let t2 = second.as_ref().map(|s| view(s.0));
+            let second = second.map(|(_, b2, gvr2)| SecondSweep {
+                t: t2.as_ref().unwrap(),
+                b: b2,
+                bf: &mut bf2,
+                gvr: gvr2,
+            });
+            rnea_vjp_kernel(
+                chain,
+                x,
+                &view(t),
+                ar,
+                v,
+                b,
+                &mut bf,
+                &mut dap,
+                &mut gq,
+                &mut gv,
+                &mut gvr,
+                second,
+                axis,
+            );
+            [gq, gv, gvr]
+        }
+        fn all<A: Subspace<f64>>(
+            chain: &SerialChain,
+            x: &[Pose<f64>],
+            axis: impl Fn(usize) -> A + Copy,
+        ) -> Vec<f64> {
+            let n = x.len();
+            let ramp = |a: f64, s: f64| (0..n).map(|i| a + s * i as f64).collect::<Vec<f64>>();
+            let (v, vr, ar) = (ramp(0.5, -0.3), ramp(-0.2, 0.45), ramp(1.1, -0.25));
+            let vr2: Vec<f64> = v.iter().zip(&vr).map(|(a, b)| a - b).collect();
+            let ar2 = ramp(-0.4, 0.35);
+            let (b, b2) = (ramp(0.9, -0.2), ramp(-0.6, 0.3));
+            let zero = vec![0.0; n];
+            let t0 = pass(chain, x, (&v, &vr, &zero), None, axis);
+            let t1 = pass(chain, x, (&v, &vr, &ar), None, axis);
+            let t2 = pass(chain, x, (&v, &vr2, &ar2), Some(&t0), axis);
+            // On the earlier pass's body velocities, v_r,i = v_i − v'_r,i: the plain pass's
+            // values.
+            let plain = pass(chain, x, (&v, &vr2, &ar2), None, axis);
+            for k in 1..7 {
+                for (a, b) in t2[k].iter().zip(&plain[k]) {
+                    for r in 0..6 {
+                        let e = a[r] - b[r];
+                        assert!(e.abs() <= 1e-12 * (1.0 + b[r].abs()), "pass {k}: {e}");
+                    }
+                }
+            }
+            // At a_r = ar: from the a_r = 0 tape as from the pass's own.
+            let own = sweep(chain, x, &t1, None, &v, &b, None, axis);
+            let folded = sweep(chain, x, &t0, Some(&ar), &v, &b, None, axis);
+            let second = sweep(chain, x, &t2, None, &v, &b2, None, axis);
+            let mut gvr2 = vec![0.0; n];
+            let fused = sweep(
+                chain,
+                x,
+                &t0,
+                Some(&ar),
+                &v,
+                &b,
+                Some((&t2, &b2, &mut gvr2)),
+                axis,
+            );
+            for k in 0..3 {
+                for i in 0..n {
+                    close(folded[k][i], own[k][i], "a_r by linearity");
+                }
+            }
+            for i in 0..n {
+                // Summed in another order: to round-off of the terms.
+                for k in 0..2 {
+                    let scale = 1.0 + own[k][i].abs() + second[k][i].abs();
+                    let e = fused[k][i] - (own[k][i] + second[k][i]);
+                    assert!(e.abs() <= 1e-13 * scale, "fused {k}: {e} of {scale}");
+                }
+                close(fused[2][i], own[2][i], "fused ∂/∂v_r");
+                close(gvr2[i], second[2][i], "fused ∂/∂v_r,2");
+            }
+            fused.concat().into_iter().chain(gvr2).collect()
+        }
+        for name in ["puma560", "ur5"] {
+            let chain = shipped(name).unwrap();
+            let n = chain.dof();
+            let l = chain.links(n);
+            let q: Vec<f64> = (0..n).map(|i| 0.3 + 0.7 * i as f64).collect();
+            let mut x = vec![Pose::identity(); n];
+            joint_transforms_into(&chain, &q, &mut x);
+            let dense = all(&chain, &x, |i| l.subspaces[i]);
+            if chain.revolute_z() {
+                let z = all(&chain, &x, |_| RevoluteZ);
+                for (a, b) in z.iter().zip(&dense) {
+                    close(*a, *b, "z-axis fused sweep");
+                }
             }
         }
     }

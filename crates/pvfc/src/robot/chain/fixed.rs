@@ -11,7 +11,7 @@
 
 use super::dynamics::{
     body_jacobian_into, crba_into, jacobian_vjp_add, joint_transforms_into, passivity_rnea_into,
-    rnea_add_acceleration, rnea_vjp_into, RneaTape, RneaTapeRef,
+    rnea_vjp_into, RneaTape, RneaTapeRef, SameV, SecondSweep,
 };
 use super::{SerialChain, SpatialInertia};
 use crate::lie::Pose;
@@ -89,6 +89,21 @@ impl<const N: usize> ChainTape<f64, N> {
 }
 
 impl<const N: usize> FixedChain<N> {
+    /// A torque pass's tape with the body velocities of the pass it ran on.
+    fn torque_view<'t>(
+        same_v: &'t ChainTape<f64, N>,
+        tape: &'t ChainTape<f64, N>,
+    ) -> RneaTapeRef<'t> {
+        RneaTapeRef {
+            v: &same_v.v,
+            vr: &tape.vr,
+            iv: &same_v.iv,
+            ivr: &tape.ivr,
+            ap: &tape.ap,
+            f: &tape.f,
+        }
+    }
+
     /// `τ = M(q) a_r + C(q, v) v_r` (gravity-free) and its tape.
     #[inline(always)]
     fn rnea<S: Real>(
@@ -107,18 +122,20 @@ impl<const N: usize> FixedChain<N> {
             vr.as_slice(),
             ar.as_slice(),
             false,
-            false,
+            None,
             &mut tape.view(),
             tau.as_mut_slice(),
         );
         (tau, tape)
     }
 
-    /// `(∂σ/∂q, ∂σ/∂v, ∂σ/∂v_r)` of `σ = bᵀ τ` at a tape.
+    /// `(∂σ/∂q, ∂σ/∂v, ∂σ/∂v_r)` of `σ = bᵀ τ` at a tape; with `ar`, at `a_r = ar` from the
+    /// tape of the pass with `a_r = 0` ([`rnea_vjp_into`]).
     fn rnea_vjp(
         &self,
         x: &[Pose<f64>; N],
         tape: &RneaTapeRef<'_>,
+        ar: Option<&SVector<f64, N>>,
         v: &SVector<f64, N>,
         b: &SVector<f64, N>,
     ) -> (SVector<f64, N>, SVector<f64, N>, SVector<f64, N>) {
@@ -128,16 +145,20 @@ impl<const N: usize> FixedChain<N> {
             SVector::<f64, N>::zeros(),
         );
         let mut bf = [Vector6::zeros(); N];
+        let mut dap = [Vector6::zeros(); N];
         rnea_vjp_into(
             &self.chain,
             x,
             tape,
+            ar.map(|a| a.as_slice()),
             v.as_slice(),
             b.as_slice(),
             &mut bf,
+            &mut dap,
             gq.as_mut_slice(),
             gv.as_mut_slice(),
             gvr.as_mut_slice(),
+            None,
         );
         (gq, gv, gvr)
     }
@@ -182,10 +203,27 @@ impl<const N: usize> FixedArm<N> for FixedChain<N> {
         self.rnea(x, v, w, &SVector::zeros())
     }
 
-    /// One passivity RNEA with `v_r = w`, `a_r = a` on the body velocities `v_i`, `I_i v_i` of
-    /// `same_v` (`mass` is not read).
+    /// [`FixedArm::torque_pass_into`] into a new tape.
     #[inline(always)]
     fn torque_pass<S: Real>(
+        &self,
+        x: &[Pose<S>; N],
+        same_v: &ChainTape<S, N>,
+        mass: &SMatrix<S, N, N>,
+        v: &SVector<S, N>,
+        w: &SVector<S, N>,
+        a: &SVector<S, N>,
+    ) -> (SVector<S, N>, ChainTape<S, N>) {
+        let mut tape = ChainTape::zeros();
+        let tau = self.torque_pass_into(x, same_v, mass, v, w, a, &mut tape);
+        (tau, tape)
+    }
+
+    /// One passivity RNEA with `v_r = w`, `a_r = a` on the body velocities of `same_v`
+    /// (`v_i`, `I_i v_i` read, `J_i w = v_i − J_i w'`; `mass` is not read);
+    /// `tape.v`, `tape.iv` are not written (the reverse sweeps read `same_v`'s).
+    #[inline(always)]
+    fn torque_pass_into<S: Real>(
         &self,
         x: &[Pose<S>; N],
         same_v: &ChainTape<S, N>,
@@ -193,16 +231,8 @@ impl<const N: usize> FixedArm<N> for FixedChain<N> {
         v: &SVector<S, N>,
         w: &SVector<S, N>,
         a: &SVector<S, N>,
-    ) -> (SVector<S, N>, ChainTape<S, N>) {
-        let z = Vector6::zeros();
-        let mut tape = ChainTape {
-            v: same_v.v,
-            vr: [z; N],
-            iv: same_v.iv,
-            ivr: [z; N],
-            ap: [z; N],
-            f: [z; N],
-        };
+        tape: &mut ChainTape<S, N>,
+    ) -> SVector<S, N> {
         let mut tau = SVector::<S, N>::zeros();
         passivity_rnea_into(
             &self.chain,
@@ -211,24 +241,31 @@ impl<const N: usize> FixedArm<N> for FixedChain<N> {
             w.as_slice(),
             a.as_slice(),
             false,
-            true,
+            Some(&SameV {
+                v: &same_v.v,
+                vr: &same_v.vr,
+                iv: &same_v.iv,
+                ivr: &same_v.ivr,
+            }),
             &mut tape.view(),
             tau.as_mut_slice(),
         );
-        (tau, tape)
+        tau
     }
 
-    /// The tape already holds the pass with `a_r = a`: one reverse sweep.
+    /// The tape already holds the pass with `a_r = a` (on `same_v`'s body velocities): one
+    /// reverse sweep.
     fn torque_vjp(
         &self,
         x: &[Pose<f64>; N],
+        same_v: &ChainTape<f64, N>,
         tape: &ChainTape<f64, N>,
         v: &SVector<f64, N>,
         _w: &SVector<f64, N>,
         _a: &SVector<f64, N>,
         b: &SVector<f64, N>,
     ) -> (SVector<f64, N>, SVector<f64, N>, SVector<f64, N>) {
-        self.rnea_vjp(x, &tape.view_ref(), v, b)
+        self.rnea_vjp(x, &Self::torque_view(same_v, tape), None, v, b)
     }
 
     /// `½ ξᵀ M ξ = ½ ξᵀ τ(q, 0, 0, ξ)`.
@@ -238,8 +275,8 @@ impl<const N: usize> FixedArm<N> for FixedChain<N> {
         xi.dot(&m_xi) * c::<S>(0.5)
     }
 
-    /// The tape of the `a_r = 0` pass becomes that of `a_r = a` by linearity (its `X⁻¹a` and
-    /// `F` on the stack), then one reverse sweep.
+    /// The tape of the `a_r = 0` pass becomes that of `a_r = a` by linearity, within the
+    /// reverse sweep.
     fn dynamics_vjp(
         &self,
         x: &[Pose<f64>; N],
@@ -249,19 +286,44 @@ impl<const N: usize> FixedArm<N> for FixedChain<N> {
         a: &SVector<f64, N>,
         b: &SVector<f64, N>,
     ) -> (SVector<f64, N>, SVector<f64, N>, SVector<f64, N>) {
-        let t0 = tape.view_ref();
-        let mut ap = [Vector6::zeros(); N];
-        let mut f = [Vector6::zeros(); N];
-        rnea_add_acceleration(&self.chain, x, &t0, a.as_slice(), &mut ap, &mut f);
-        let t = RneaTapeRef {
-            v: t0.v,
-            vr: t0.vr,
-            iv: t0.iv,
-            ivr: t0.ivr,
-            ap: &ap,
-            f: &f,
-        };
-        self.rnea_vjp(x, &t, v, b)
+        self.rnea_vjp(x, &tape.view_ref(), Some(a), v, b)
+    }
+
+    /// Both reverse sweeps in one pass over the bodies, the chain of `∂/∂v_i` (linear in the
+    /// seeds, the same `v`) once for their sum.
+    fn dynamics_torque_vjp(
+        &self,
+        x: &[Pose<f64>; N],
+        tape: &ChainTape<f64, N>,
+        torque_tape: &ChainTape<f64, N>,
+        v: &SVector<f64, N>,
+        (_w, a, b): (&SVector<f64, N>, &SVector<f64, N>, &SVector<f64, N>),
+        (_w2, _a2, b2): (&SVector<f64, N>, &SVector<f64, N>, &SVector<f64, N>),
+    ) -> [SVector<f64, N>; 4] {
+        let [mut gq, mut gv, mut gw, mut gw2] = [SVector::<f64, N>::zeros(); 4];
+        let mut bf = [Vector6::zeros(); N];
+        let mut bf2 = [Vector6::zeros(); N];
+        let mut dap = [Vector6::zeros(); N];
+        rnea_vjp_into(
+            &self.chain,
+            x,
+            &tape.view_ref(),
+            Some(a.as_slice()),
+            v.as_slice(),
+            b.as_slice(),
+            &mut bf,
+            &mut dap,
+            gq.as_mut_slice(),
+            gv.as_mut_slice(),
+            gw.as_mut_slice(),
+            Some(SecondSweep {
+                t: &Self::torque_view(tape, torque_tape),
+                b: b2.as_slice(),
+                bf: &mut bf2,
+                gvr: gw2.as_mut_slice(),
+            }),
+        );
+        [gq, gv, gw, gw2]
     }
 
     fn jacobian_vjp(
@@ -285,7 +347,7 @@ impl<const N: usize> FixedArm<N> for FixedChain<N> {
         let x = self.kinematics(q);
         let z = SVector::zeros();
         let (m_xi, tape) = self.rnea(&x, &z, &z, xi);
-        let (gq, _, _) = self.rnea_vjp(&x, &tape.view_ref(), &z, &(xi * 0.5));
+        let (gq, _, _) = self.rnea_vjp(&x, &tape.view_ref(), None, &z, &(xi * 0.5));
         (m_xi * scale, gq * scale)
     }
 }
