@@ -268,17 +268,30 @@ impl<const N: usize> Pinv<f64, N> {
     }
 }
 
-/// The forward quantities of one stage, kept for its reverse sweep.
+/// The arm's share of one stage's forward quantities, written in place by
+/// [`VisualServoModel::forward`] (a stage record's, reused across sweeps).
+#[derive(Clone, Debug)]
+struct ArmPass<A: FixedArm<N>, S: Real, const N: usize> {
+    kin: A::Kinematics<S>,
+    /// Tape of the `C(q, q̇)ξ` pass.
+    tape: A::Tape<S>,
+}
+
+impl<A: FixedArm<N>, S: Real, const N: usize> ArmPass<A, S, N> {
+    fn new(arm: &A) -> Self {
+        let (kin, tape) = arm.pass_storage();
+        Self { kin, tape }
+    }
+}
+
+/// The forward quantities of one stage, kept for its reverse sweep (with its [`ArmPass`]).
 #[derive(Clone, Debug)]
 struct Forward<A: FixedArm<N>, S: Real, const N: usize> {
     x: State<S, N>,
     u: Input<S, N>,
-    kin: A::Kinematics<S>,
     jb: SMatrix<S, 6, N>,
     /// `M(q)`, for the predicted torque and its reverse pass.
     mass: SMatrix<S, N, N>,
-    /// Tape of the `C(q, q̇)ξ` pass.
-    tape: A::Tape<S>,
     m: Spd<S, N>,
     pinv: Pinv<S, N>,
     a: Vector6<S>,
@@ -287,6 +300,8 @@ struct Forward<A: FixedArm<N>, S: Real, const N: usize> {
     beta_ec: Vector6<S>,
     dxi: SVector<S, N>,
     w: Vector6<S>,
+    /// The arm's share is its [`ArmPass`].
+    arm: std::marker::PhantomData<A>,
 }
 
 /// What the forward sweep keeps of one stage for the backward sweep
@@ -295,6 +310,8 @@ struct Forward<A: FixedArm<N>, S: Real, const N: usize> {
 #[derive(Clone, Debug)]
 pub struct StageRecord<A: FixedArm<N>, const N: usize> {
     forward: Option<Forward<A, f64, N>>,
+    /// The arm's pass of `forward` (allocated by the first step).
+    arm: Option<ArmPass<A, f64, N>>,
     /// The predicted torque and its tape, written in place once allocated (valid with
     /// `has_torque`).
     torque: Option<(SVector<f64, N>, A::Tape<f64>)>,
@@ -307,6 +324,7 @@ impl<A: FixedArm<N>, const N: usize> Default for StageRecord<A, N> {
     fn default() -> Self {
         Self {
             forward: None,
+            arm: None,
             torque: None,
             has_torque: false,
             pose_exps: [([1.0, 0.0, 0.0, 0.0], (0.5, -1.0 / 24.0)); 2],
@@ -429,6 +447,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
     fn predicted_torque<S: Real>(
         &self,
         f: &Forward<A, S, N>,
+        arm: &ArmPass<A, S, N>,
         x: &[S],
         lim: &OcpLimits,
     ) -> (SVector<S, N>, A::Tape<S>) {
@@ -436,7 +455,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         // M a_d + C(q, q̇) d in one pass, on the body velocities of the stage's C(q, q̇)ξ pass.
         let (m_c, tape) = self
             .arm
-            .torque_pass(&f.kin, &f.tape, &f.mass, &f.dq, &f.d, &a_d);
+            .torque_pass(&arm.kin, &arm.tape, &f.mass, &f.dq, &f.d, &a_d);
         (Self::torque_from(f, lim, m_c), tape)
     }
 
@@ -444,6 +463,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
     fn predicted_torque_into(
         &self,
         f: &Forward<A, f64, N>,
+        arm: &ArmPass<A, f64, N>,
         x: &[f64],
         lim: &OcpLimits,
         tape: &mut A::Tape<f64>,
@@ -451,7 +471,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         let a_d = (f.d - Self::previous_reference(x)) * (1.0 / lim.step);
         let m_c = self
             .arm
-            .torque_pass_into(&f.kin, &f.tape, &f.mass, &f.dq, &f.d, &a_d, tape);
+            .torque_pass_into(&arm.kin, &arm.tape, &f.mass, &f.dq, &f.d, &a_d, tape);
         Self::torque_from(f, lim, m_c)
     }
 
@@ -540,12 +560,18 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
     /// into its callers so that its large result is built in place (measured: the copy of the
     /// returned struct cost ≈ 3 % of a 6-joint update).
     #[inline(always)]
-    fn forward<S: Real>(&self, x: &[S], u: &[S]) -> Option<Forward<A, S, N>> {
+    fn forward<S: Real>(
+        &self,
+        x: &[S],
+        u: &[S],
+        arm: &mut ArmPass<A, S, N>,
+    ) -> Option<Forward<A, S, N>> {
         let x = State::<S, N>::read(x);
         let u = Input::<S, N>::read(u);
-        let kin = self.arm.kinematics(&x.q);
-        let jb = self.arm.hand_jacobian(&kin);
-        let mass = self.arm.inertia(&kin);
+        self.arm.kinematics_into(&x.q, &mut arm.kin);
+        let kin = &arm.kin;
+        let jb = self.arm.hand_jacobian(kin);
+        let mass = self.arm.inertia(kin);
         let m = Spd::factor(mass)?;
         // q̇ = ξ + J_b† Ad(g_d) u_c.
         let g_d: Pose<S> = self.g_d.lift();
@@ -556,17 +582,17 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         let er = quat::rotation_error(&x.quat_ec);
         let e_c = Vector6::new(x.p_ec[0], x.p_ec[1], x.p_ec[2], er[0], er[1], er[2]);
         let beta_ec = self.ad_gd_inv_t(&g_d, &e_c);
-        let (c_xi, tape) = self.arm.coriolis_pass(&kin, &dq, &x.xi);
+        let c_xi = self
+            .arm
+            .coriolis_pass_into(&arm.kin, &dq, &x.xi, &mut arm.tape);
         let dxi = m.solve(&(-c_xi + jb.transpose() * beta_ec + u.u_xi));
         // w = Ad(g_d⁻¹) J_b q̇.
         let w = self.ad_gd_inv(&g_d, &(jb * dq));
         Some(Forward {
             x,
             u,
-            kin,
             jb,
             mass,
-            tape,
             m,
             pinv,
             a,
@@ -575,6 +601,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
             beta_ec,
             dxi,
             w,
+            arm: std::marker::PhantomData,
         })
     }
 
@@ -587,6 +614,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
     fn gradient_from(
         &self,
         f: &Forward<A, f64, N>,
+        arm: &ArmPass<A, f64, N>,
         exps: &[PoseExp<f64>; 2],
         u: &[f64],
         dt: f64,
@@ -639,7 +667,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         if !fused {
             let (sq, sv, sw) = self
                 .arm
-                .dynamics_vjp(&f.kin, &f.tape, &f.dq, &f.x.xi, &f.dxi, &b_r);
+                .dynamics_vjp(&arm.kin, &arm.tape, &f.dq, &f.x.xi, &f.dxi, &b_r);
             b_q = -sq;
             b_dq -= sv;
             b_xi -= sw;
@@ -650,7 +678,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         let mut b_d_constraints = SVector::<f64, N>::zeros();
         let mut b_delay = SVector::<f64, N>::zeros();
         if let Some(seeds) = constraints {
-            let ca = self.constraint_adjoint(f, seeds, dt, fused.then_some(&b_r));
+            let ca = self.constraint_adjoint(f, arm, seeds, dt, fused.then_some(&b_r));
             b_q += ca.b_q;
             b_dq += ca.b_dq;
             b_xi += ca.b_xi;
@@ -679,7 +707,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         let (b_j_pinv, b_a) = f.pinv.vjp(&f.jb, &f.a, &f.d, &b_d);
         b_j += b_j_pinv;
         let b_uc = self.ad_gd_t(&self.g_d, &b_a);
-        b_q += self.arm.jacobian_vjp(&f.kin, &f.jb, &b_j);
+        b_q += self.arm.jacobian_vjp(&arm.kin, &f.jb, &b_j);
 
         // Stage cost l Δτ.
         b_xi += f.x.xi * (2.0 * wt.q_xi * dt);
@@ -754,7 +782,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
     }
 
     fn dynamics<S: Real>(&self, _t: S, x: &[S], u: &[S], dx: &mut [S]) {
-        let Some(f) = self.forward(x, u) else {
+        let Some(f) = self.forward(x, u, &mut ArmPass::new(&self.arm)) else {
             return write_nan(dx);
         };
         dx[..N].copy_from_slice(f.dq.as_slice());
@@ -775,7 +803,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
 
     /// Model §8.3: Euler on q, ξ and p; rotations on the group (spatial form, module `pose`).
     fn step<S: Real>(&self, _t: S, x: &[S], u: &[S], dt: S, xn: &mut [S]) {
-        let Some(f) = self.forward(x, u) else {
+        let Some(f) = self.forward(x, u, &mut ArmPass::new(&self.arm)) else {
             return write_nan(xn);
         };
         self.step_from(&f, x, dt, xn);
@@ -794,17 +822,18 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         xn: &mut [f64],
         record: &mut StageRecord<A, N>,
     ) {
-        record.forward = self.forward(x, u);
+        // The arm's pass in the record's storage once it has some (no tape built and moved).
+        let arm = record.arm.get_or_insert_with(|| ArmPass::new(&self.arm));
+        record.forward = self.forward(x, u, arm);
         record.has_torque = false;
         let Some(f) = &record.forward else {
             return write_nan(xn);
         };
         record.pose_exps = self.step_from(f, x, dt, xn);
         if let Some(lim) = self.limits.as_ref().filter(|l| l.has_torque) {
-            // In the record's storage once it has some (no tape built and moved).
             match &mut record.torque {
-                Some((tau, tape)) => *tau = self.predicted_torque_into(f, x, lim, tape),
-                None => record.torque = Some(self.predicted_torque(f, x, lim)),
+                Some((tau, tape)) => *tau = self.predicted_torque_into(f, arm, x, lim, tape),
+                None => record.torque = Some(self.predicted_torque(f, arm, x, lim)),
             }
             record.has_torque = true;
         }
@@ -824,10 +853,10 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         if dt <= 0.0 {
             return false;
         }
-        let Some(f) = &record.forward else {
+        let (Some(f), Some(arm)) = (&record.forward, &record.arm) else {
             return false;
         };
-        self.gradient_from(f, &record.pose_exps, u, dt, lam, None, gx, gu);
+        self.gradient_from(f, arm, &record.pose_exps, u, dt, lam, None, gx, gu);
         true
     }
 
@@ -846,7 +875,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         gu: &mut [f64],
         record: &StageRecord<A, N>,
     ) -> bool {
-        let (Some(lim), Some(f)) = (&self.limits, &record.forward) else {
+        let (Some(lim), Some(f), Some(arm)) = (&self.limits, &record.forward, &record.arm) else {
             return false;
         };
         let torque_tape = record.torque().map(|t| &t.1);
@@ -859,7 +888,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
             w,
             torque_tape,
         };
-        self.gradient_from(f, &record.pose_exps, u, dt, lam, Some(seeds), gx, gu);
+        self.gradient_from(f, arm, &record.pose_exps, u, dt, lam, Some(seeds), gx, gu);
         true
     }
 
@@ -892,7 +921,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let Some(lim) = &self.limits else {
             return true;
         };
-        let Some(f) = &record.forward else {
+        let (Some(f), Some(arm)) = (&record.forward, &record.arm) else {
             return false;
         };
         let seeds = ConstraintSeeds {
@@ -901,7 +930,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
             w,
             torque_tape: record.torque().map(|t| &t.1),
         };
-        self.constraint_vjp_from(f, seeds, gx, gu);
+        self.constraint_vjp_from(f, arm, seeds, gx, gu);
         true
     }
 
@@ -948,11 +977,12 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         if dt <= 0.0 {
             return false;
         }
-        let Some(f) = self.forward(x, u) else {
+        let mut arm = ArmPass::new(&self.arm);
+        let Some(f) = self.forward(x, u, &mut arm) else {
             return false;
         };
         let exps = pose_exponentials(&Self::pose_motions(&f), dt);
-        self.gradient_from(&f, &exps, u, dt, lam, None, gx, gu);
+        self.gradient_from(&f, &arm, &exps, u, dt, lam, None, gx, gu);
         true
     }
 
@@ -1003,11 +1033,12 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
     /// Model §12 (module [`super::limits`]): `c_j = k_j · value_j − offset_j`.
     fn constraints<S: Real>(&self, _t: S, x: &[S], u: &[S], out: &mut [S]) {
         let Some(lim) = &self.limits else { return };
-        let Some(f) = self.forward(x, u) else {
+        let mut arm = ArmPass::new(&self.arm);
+        let Some(f) = self.forward(x, u, &mut arm) else {
             return write_nan(out);
         };
         let tau = if lim.has_torque {
-            self.predicted_torque(&f, x, lim).0
+            self.predicted_torque(&f, &arm, x, lim).0
         } else {
             SVector::zeros()
         };
@@ -1028,17 +1059,20 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let Some(lim) = &self.limits else {
             return true;
         };
-        let Some(f) = self.forward(x, u) else {
+        let mut arm = ArmPass::new(&self.arm);
+        let Some(f) = self.forward(x, u, &mut arm) else {
             return false;
         };
-        let tape = lim.has_torque.then(|| self.predicted_torque(&f, x, lim).1);
+        let tape = lim
+            .has_torque
+            .then(|| self.predicted_torque(&f, &arm, x, lim).1);
         let seeds = ConstraintSeeds {
             lim,
             x,
             w,
             torque_tape: tape.as_ref(),
         };
-        self.constraint_vjp_from(&f, seeds, gx, gu);
+        self.constraint_vjp_from(&f, &arm, seeds, gx, gu);
         true
     }
 }
@@ -1055,6 +1089,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
     fn constraint_adjoint(
         &self,
         f: &Forward<A, f64, N>,
+        arm: &ArmPass<A, f64, N>,
         seeds: ConstraintSeeds<'_, A, N>,
         scale: f64,
         stage_b_r: Option<&SVector<f64, N>>,
@@ -1091,8 +1126,8 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
             let tape = torque_tape.expect("the torque pass's tape with torque limits");
             let sw = if let Some(b_r) = stage_b_r {
                 let [gq, gv, gxi, gd] = self.arm.dynamics_torque_vjp(
-                    &f.kin,
-                    &f.tape,
+                    &arm.kin,
+                    &arm.tape,
                     tape,
                     &f.dq,
                     (&f.x.xi, &f.dxi, &-b_r),
@@ -1105,7 +1140,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
             } else {
                 let (sq, sv, sw) = self
                     .arm
-                    .torque_vjp(&f.kin, &f.tape, tape, &f.dq, &f.d, &a_d, &ca.b_tau);
+                    .torque_vjp(&arm.kin, &arm.tape, tape, &f.dq, &f.d, &a_d, &ca.b_tau);
                 ca.b_q += sq;
                 ca.b_dq += sv;
                 sw
@@ -1123,12 +1158,13 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
     fn constraint_vjp_from(
         &self,
         f: &Forward<A, f64, N>,
+        arm: &ArmPass<A, f64, N>,
         seeds: ConstraintSeeds<'_, A, N>,
         gx: &mut [f64],
         gu: &mut [f64],
     ) {
         let has_torque = seeds.lim.has_torque;
-        let ca = self.constraint_adjoint(f, seeds, 1.0, None);
+        let ca = self.constraint_adjoint(f, arm, seeds, 1.0, None);
         let l = super::layout::Layout::new(N);
         for i in 0..N {
             gx[Self::DELAY + i] += ca.b_delay[i];
@@ -1159,7 +1195,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         let (b_j_pinv, b_a) = f.pinv.vjp(&f.jb, &f.a, &f.d, &b_d);
         b_j += b_j_pinv;
         let b_uc = self.ad_gd_t(&self.g_d, &b_a);
-        let b_q = ca.b_q + self.arm.jacobian_vjp(&f.kin, &f.jb, &b_j);
+        let b_q = ca.b_q + self.arm.jacobian_vjp(&arm.kin, &f.jb, &b_j);
         for (g, b) in gx[l.q()].iter_mut().zip(b_q.iter()) {
             *g += b;
         }

@@ -21,6 +21,13 @@ pub trait FixedArm<const N: usize>: Clone + Send + Sync + std::fmt::Debug {
 
     /// The forward quantities at `q`.
     fn kinematics<S: Real>(&self, q: &SVector<S, N>) -> Self::Kinematics<S>;
+    /// Storage for one stage's [`FixedArm::kinematics_into`] and [`FixedArm::coriolis_pass_into`]
+    /// (its values unspecified).
+    fn pass_storage<S: Real>(&self) -> (Self::Kinematics<S>, Self::Tape<S>);
+    /// [`FixedArm::kinematics`] written into `k`.
+    fn kinematics_into<S: Real>(&self, q: &SVector<S, N>, k: &mut Self::Kinematics<S>) {
+        *k = self.kinematics(q);
+    }
     /// `J_b(q)` (6 × N, `V^b_wh = J_b q̇`).
     fn hand_jacobian<S: Real>(&self, k: &Self::Kinematics<S>) -> SMatrix<S, 6, N>;
     /// `M(q)` (N × N, symmetric positive definite).
@@ -32,6 +39,18 @@ pub trait FixedArm<const N: usize>: Clone + Send + Sync + std::fmt::Debug {
         v: &SVector<S, N>,
         w: &SVector<S, N>,
     ) -> (SVector<S, N>, Self::Tape<S>);
+    /// [`FixedArm::coriolis_pass`] with its tape written into `tape`.
+    fn coriolis_pass_into<S: Real>(
+        &self,
+        k: &Self::Kinematics<S>,
+        v: &SVector<S, N>,
+        w: &SVector<S, N>,
+        tape: &mut Self::Tape<S>,
+    ) -> SVector<S, N> {
+        let (c_w, t) = self.coriolis_pass(k, v, w);
+        *tape = t;
+        c_w
+    }
     /// `½ ξᵀ M(q) ξ`.
     fn kinetic<S: Real>(&self, k: &Self::Kinematics<S>, xi: &SVector<S, N>) -> S;
 

@@ -136,6 +136,14 @@ impl FixedArm<2> for Planar2 {
     /// `C(q, v)` of the pass.
     type Tape<S: Real> = Matrix2<S>;
 
+    fn pass_storage<S: Real>(&self) -> (PlanarKinematics<S>, Matrix2<S>) {
+        let k = PlanarKinematics {
+            s2: S::zero(),
+            c2: S::one(),
+        };
+        (k, Matrix2::zeros())
+    }
+
     #[inline(always)]
     fn kinematics<S: Real>(&self, q: &SVector<S, 2>) -> PlanarKinematics<S> {
         PlanarKinematics {

@@ -114,6 +114,20 @@ impl<const N: usize> FixedChain<N> {
         ar: &SVector<S, N>,
     ) -> (SVector<S, N>, ChainTape<S, N>) {
         let mut tape = ChainTape::zeros();
+        let tau = self.rnea_into(x, v, vr, ar, &mut tape);
+        (tau, tape)
+    }
+
+    /// [`Self::rnea`] into `tape`.
+    #[inline(always)]
+    fn rnea_into<S: Real>(
+        &self,
+        x: &[Pose<S>; N],
+        v: &SVector<S, N>,
+        vr: &SVector<S, N>,
+        ar: &SVector<S, N>,
+        tape: &mut ChainTape<S, N>,
+    ) -> SVector<S, N> {
         let mut tau = SVector::<S, N>::zeros();
         passivity_rnea_into(
             &self.chain,
@@ -126,7 +140,7 @@ impl<const N: usize> FixedChain<N> {
             &mut tape.view(),
             tau.as_mut_slice(),
         );
-        (tau, tape)
+        tau
     }
 
     /// `(∂σ/∂q, ∂σ/∂v, ∂σ/∂v_r)` of `σ = bᵀ τ` at a tape; with `ar`, at `a_r = ar` from the
@@ -175,6 +189,15 @@ impl<const N: usize> FixedArm<N> for FixedChain<N> {
         x
     }
 
+    fn pass_storage<S: Real>(&self) -> ([Pose<S>; N], ChainTape<S, N>) {
+        ([Pose::identity(); N], ChainTape::zeros())
+    }
+
+    #[inline(always)]
+    fn kinematics_into<S: Real>(&self, q: &SVector<S, N>, x: &mut [Pose<S>; N]) {
+        joint_transforms_into(&self.chain, q.as_slice(), x);
+    }
+
     fn hand_jacobian<S: Real>(&self, x: &[Pose<S>; N]) -> SMatrix<S, 6, N> {
         let mut jb = SMatrix::<S, 6, N>::zeros();
         body_jacobian_into(&self.chain, x, &mut jb);
@@ -201,6 +224,17 @@ impl<const N: usize> FixedArm<N> for FixedChain<N> {
         w: &SVector<S, N>,
     ) -> (SVector<S, N>, ChainTape<S, N>) {
         self.rnea(x, v, w, &SVector::zeros())
+    }
+
+    #[inline(always)]
+    fn coriolis_pass_into<S: Real>(
+        &self,
+        x: &[Pose<S>; N],
+        v: &SVector<S, N>,
+        w: &SVector<S, N>,
+        tape: &mut ChainTape<S, N>,
+    ) -> SVector<S, N> {
+        self.rnea_into(x, v, w, &SVector::zeros(), tape)
     }
 
     /// [`FixedArm::torque_pass_into`] into a new tape.

@@ -46,21 +46,25 @@ impl<S: Real> SpatialInertia<S> {
 
     /// The same inertia about the parent's origin, `x` the body's pose in the parent:
     /// `h' = R h + m p`, `I_o' = R I_o Rᵀ − p̂ (Rh)^ − (Rh)^ p̂ − m p̂ p̂`, the hat products by
-    /// `â b̂ = b aᵀ − (aᵀb) 1`: `I_o' = R I_o Rᵀ − Rh pᵀ − p (Rh + m p)ᵀ + (2 pᵀRh + m pᵀp) 1`.
+    /// `â b̂ = b aᵀ − (aᵀb) 1`: `I_o' = R I_o Rᵀ − Rh pᵀ − p (Rh + m p)ᵀ + (2 pᵀRh + m pᵀp) 1`;
+    /// symmetric: its upper triangle, mirrored.
     pub(crate) fn expressed_in_parent(&self, x: &Pose<S>) -> Self {
-        let rh = x.r * self.h;
+        let r = &x.r;
+        let rh = r * self.h;
         let p = &x.p;
         let rhm = rh + p * self.m;
         let diag = p.dot(&rh) * c::<S>(2.0) + p.norm_squared() * self.m;
-        let rir = x.r * self.i_o * x.r.transpose();
-        let i_o = Matrix3::from_fn(|a, b| {
-            let off = rir[(a, b)] - rh[a] * p[b] - p[a] * rhm[b];
-            if a == b {
-                off + diag
-            } else {
-                off
+        let ri = r * self.i_o;
+        let mut i_o = Matrix3::zeros();
+        for a in 0..3 {
+            for b in a..3 {
+                let rir = ri[(a, 0)] * r[(b, 0)] + ri[(a, 1)] * r[(b, 1)] + ri[(a, 2)] * r[(b, 2)];
+                let off = rir - rh[a] * p[b] - p[a] * rhm[b];
+                let e = if a == b { off + diag } else { off };
+                i_o[(a, b)] = e;
+                i_o[(b, a)] = e;
             }
-        });
+        }
         Self {
             m: self.m,
             h: rhm,
