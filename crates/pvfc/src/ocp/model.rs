@@ -268,17 +268,30 @@ impl<const N: usize> Pinv<f64, N> {
     }
 }
 
-/// The forward quantities of one stage, kept for its reverse sweep.
+/// The arm's share of one stage's forward quantities, written in place by
+/// [`VisualServoModel::forward`] (a stage record's, reused across sweeps).
+#[derive(Clone, Debug)]
+struct ArmPass<A: FixedArm<N>, S: Real, const N: usize> {
+    kin: A::Kinematics<S>,
+    /// Tape of the `C(q, q̇)ξ` pass.
+    tape: A::Tape<S>,
+}
+
+impl<A: FixedArm<N>, S: Real, const N: usize> ArmPass<A, S, N> {
+    fn new(arm: &A) -> Self {
+        let (kin, tape) = arm.pass_storage();
+        Self { kin, tape }
+    }
+}
+
+/// The forward quantities of one stage, kept for its reverse sweep (with its [`ArmPass`]).
 #[derive(Clone, Debug)]
 struct Forward<A: FixedArm<N>, S: Real, const N: usize> {
     x: State<S, N>,
     u: Input<S, N>,
-    kin: A::Kinematics<S>,
     jb: SMatrix<S, 6, N>,
     /// `M(q)`, for the predicted torque and its reverse pass.
     mass: SMatrix<S, N, N>,
-    /// Tape of the `C(q, q̇)ξ` pass.
-    tape: A::Tape<S>,
     m: Spd<S, N>,
     pinv: Pinv<S, N>,
     a: Vector6<S>,
@@ -287,6 +300,8 @@ struct Forward<A: FixedArm<N>, S: Real, const N: usize> {
     beta_ec: Vector6<S>,
     dxi: SVector<S, N>,
     w: Vector6<S>,
+    /// The arm's share is its [`ArmPass`].
+    arm: std::marker::PhantomData<A>,
 }
 
 /// What the forward sweep keeps of one stage for the backward sweep
@@ -295,7 +310,12 @@ struct Forward<A: FixedArm<N>, S: Real, const N: usize> {
 #[derive(Clone, Debug)]
 pub struct StageRecord<A: FixedArm<N>, const N: usize> {
     forward: Option<Forward<A, f64, N>>,
+    /// The arm's pass of `forward` (allocated by the first step).
+    arm: Option<ArmPass<A, f64, N>>,
+    /// The predicted torque and its tape, written in place once allocated (valid with
+    /// `has_torque`).
     torque: Option<(SVector<f64, N>, A::Tape<f64>)>,
+    has_torque: bool,
     /// The exponentials of the two pose steps at the sweep's `Δτ`, for their adjoint.
     pose_exps: [PoseExp<f64>; 2],
 }
@@ -304,9 +324,18 @@ impl<A: FixedArm<N>, const N: usize> Default for StageRecord<A, N> {
     fn default() -> Self {
         Self {
             forward: None,
+            arm: None,
             torque: None,
+            has_torque: false,
             pose_exps: [([1.0, 0.0, 0.0, 0.0], (0.5, -1.0 / 24.0)); 2],
         }
+    }
+}
+
+impl<A: FixedArm<N>, const N: usize> StageRecord<A, N> {
+    /// The predicted torque and its tape, if this sweep's stage has them.
+    fn torque(&self) -> Option<&(SVector<f64, N>, A::Tape<f64>)> {
+        self.torque.as_ref().filter(|_| self.has_torque)
     }
 }
 
@@ -418,6 +447,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
     fn predicted_torque<S: Real>(
         &self,
         f: &Forward<A, S, N>,
+        arm: &ArmPass<A, S, N>,
         x: &[S],
         lim: &OcpLimits,
     ) -> (SVector<S, N>, A::Tape<S>) {
@@ -425,9 +455,35 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         // M a_d + C(q, q̇) d in one pass, on the body velocities of the stage's C(q, q̇)ξ pass.
         let (m_c, tape) = self
             .arm
-            .torque_pass(&f.kin, &f.tape, &f.mass, &f.dq, &f.d, &a_d);
+            .torque_pass(&arm.kin, &arm.tape, &f.mass, &f.dq, &f.d, &a_d);
+        (Self::torque_from(f, lim, m_c), tape)
+    }
+
+    /// [`Self::predicted_torque`] with the tape written into `tape`.
+    fn predicted_torque_into(
+        &self,
+        f: &Forward<A, f64, N>,
+        arm: &ArmPass<A, f64, N>,
+        x: &[f64],
+        lim: &OcpLimits,
+        tape: &mut A::Tape<f64>,
+    ) -> SVector<f64, N> {
+        let a_d = (f.d - Self::previous_reference(x)) * (1.0 / lim.step);
+        let m_c = self
+            .arm
+            .torque_pass_into(&arm.kin, &arm.tape, &f.mass, &f.dq, &f.d, &a_d, tape);
+        Self::torque_from(f, lim, m_c)
+    }
+
+    /// `τ = J_bᵀβ + u_ξ + m_c + g` with `m_c = M a_d + C(q, q̇) d`.
+    #[inline(always)]
+    fn torque_from<S: Real>(
+        f: &Forward<A, S, N>,
+        lim: &OcpLimits,
+        m_c: SVector<S, N>,
+    ) -> SVector<S, N> {
         let g = SVector::<S, N>::from_iterator(lim.gravity.iter().map(|v| c::<S>(*v)));
-        (f.jb.transpose() * f.beta_ec + f.u.u_xi + m_c + g, tape)
+        f.jb.transpose() * f.beta_ec + f.u.u_xi + m_c + g
     }
 
     /// The step Φ from a stage's forward quantities (model §8.3): Euler on q, ξ and p,
@@ -504,12 +560,18 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
     /// into its callers so that its large result is built in place (measured: the copy of the
     /// returned struct cost ≈ 3 % of a 6-joint update).
     #[inline(always)]
-    fn forward<S: Real>(&self, x: &[S], u: &[S]) -> Option<Forward<A, S, N>> {
+    fn forward<S: Real>(
+        &self,
+        x: &[S],
+        u: &[S],
+        arm: &mut ArmPass<A, S, N>,
+    ) -> Option<Forward<A, S, N>> {
         let x = State::<S, N>::read(x);
         let u = Input::<S, N>::read(u);
-        let kin = self.arm.kinematics(&x.q);
-        let jb = self.arm.hand_jacobian(&kin);
-        let mass = self.arm.inertia(&kin);
+        self.arm.kinematics_into(&x.q, &mut arm.kin);
+        let kin = &arm.kin;
+        let jb = self.arm.hand_jacobian(kin);
+        let mass = self.arm.inertia(kin);
         let m = Spd::factor(mass)?;
         // q̇ = ξ + J_b† Ad(g_d) u_c.
         let g_d: Pose<S> = self.g_d.lift();
@@ -520,17 +582,17 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         let er = quat::rotation_error(&x.quat_ec);
         let e_c = Vector6::new(x.p_ec[0], x.p_ec[1], x.p_ec[2], er[0], er[1], er[2]);
         let beta_ec = self.ad_gd_inv_t(&g_d, &e_c);
-        let (c_xi, tape) = self.arm.coriolis_pass(&kin, &dq, &x.xi);
+        let c_xi = self
+            .arm
+            .coriolis_pass_into(&arm.kin, &dq, &x.xi, &mut arm.tape);
         let dxi = m.solve(&(-c_xi + jb.transpose() * beta_ec + u.u_xi));
         // w = Ad(g_d⁻¹) J_b q̇.
         let w = self.ad_gd_inv(&g_d, &(jb * dq));
         Some(Forward {
             x,
             u,
-            kin,
             jb,
             mass,
-            tape,
             m,
             pinv,
             a,
@@ -539,6 +601,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
             beta_ec,
             dxi,
             w,
+            arm: std::marker::PhantomData,
         })
     }
 
@@ -551,6 +614,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
     fn gradient_from(
         &self,
         f: &Forward<A, f64, N>,
+        arm: &ArmPass<A, f64, N>,
         exps: &[PoseExp<f64>; 2],
         u: &[f64],
         dt: f64,
@@ -597,19 +661,24 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
 
         // ξ̇ = M⁻¹ r, r = −C(q, q̇)ξ + J_bᵀ β + u_ξ; M and C enter through σ = b_rᵀ(Mξ̇ + Cξ).
         let b_r = f.m.solve(&(l.xi * dt));
-        let (sq, sv, sw) = self
-            .arm
-            .dynamics_vjp(&f.kin, &f.tape, &f.dq, &f.x.xi, &f.dxi, &b_r);
-        let mut b_q = -sq;
-        b_dq -= sv;
-        b_xi -= sw;
+        // With torque limits, σ's reverse sweep runs within the torque's (constraint_adjoint).
+        let fused = constraints.as_ref().is_some_and(|s| s.lim.has_torque);
+        let mut b_q = SVector::<f64, N>::zeros();
+        if !fused {
+            let (sq, sv, sw) = self
+                .arm
+                .dynamics_vjp(&arm.kin, &arm.tape, &f.dq, &f.x.xi, &f.dxi, &b_r);
+            b_q = -sq;
+            b_dq -= sv;
+            b_xi -= sw;
+        }
         // The constraints' share (the fused pass), seeded with Δτ w_j; the torque's u_ξ and
         // J_bᵀβ terms join r's through the adjoint of u_ξ.
         let mut b_u_xi = b_r;
         let mut b_d_constraints = SVector::<f64, N>::zeros();
         let mut b_delay = SVector::<f64, N>::zeros();
         if let Some(seeds) = constraints {
-            let ca = self.constraint_adjoint(f, seeds, dt);
+            let ca = self.constraint_adjoint(f, arm, seeds, dt, fused.then_some(&b_r));
             b_q += ca.b_q;
             b_dq += ca.b_dq;
             b_xi += ca.b_xi;
@@ -638,7 +707,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         let (b_j_pinv, b_a) = f.pinv.vjp(&f.jb, &f.a, &f.d, &b_d);
         b_j += b_j_pinv;
         let b_uc = self.ad_gd_t(&self.g_d, &b_a);
-        b_q += self.arm.jacobian_vjp(&f.kin, &f.jb, &b_j);
+        b_q += self.arm.jacobian_vjp(&arm.kin, &f.jb, &b_j);
 
         // Stage cost l Δτ.
         b_xi += f.x.xi * (2.0 * wt.q_xi * dt);
@@ -713,7 +782,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
     }
 
     fn dynamics<S: Real>(&self, _t: S, x: &[S], u: &[S], dx: &mut [S]) {
-        let Some(f) = self.forward(x, u) else {
+        let Some(f) = self.forward(x, u, &mut ArmPass::new(&self.arm)) else {
             return write_nan(dx);
         };
         dx[..N].copy_from_slice(f.dq.as_slice());
@@ -734,7 +803,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
 
     /// Model §8.3: Euler on q, ξ and p; rotations on the group (spatial form, module `pose`).
     fn step<S: Real>(&self, _t: S, x: &[S], u: &[S], dt: S, xn: &mut [S]) {
-        let Some(f) = self.forward(x, u) else {
+        let Some(f) = self.forward(x, u, &mut ArmPass::new(&self.arm)) else {
             return write_nan(xn);
         };
         self.step_from(&f, x, dt, xn);
@@ -754,14 +823,20 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         xn: &mut [f64],
         record: &mut StageRecord<A, N>,
     ) {
-        record.forward = self.forward(x, u);
-        record.torque = None;
+        // The arm's pass in the record's storage once it has some (no tape built and moved).
+        let arm = record.arm.get_or_insert_with(|| ArmPass::new(&self.arm));
+        record.forward = self.forward(x, u, arm);
+        record.has_torque = false;
         let Some(f) = &record.forward else {
             return write_nan(xn);
         };
         record.pose_exps = self.step_from(f, x, dt, xn);
         if let Some(lim) = self.limits.as_ref().filter(|l| l.has_torque) {
-            record.torque = Some(self.predicted_torque(f, x, lim));
+            match &mut record.torque {
+                Some((tau, tape)) => *tau = self.predicted_torque_into(f, arm, x, lim, tape),
+                None => record.torque = Some(self.predicted_torque(f, arm, x, lim)),
+            }
+            record.has_torque = true;
         }
     }
 
@@ -780,10 +855,10 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         if dt <= 0.0 {
             return false;
         }
-        let Some(f) = &record.forward else {
+        let (Some(f), Some(arm)) = (&record.forward, &record.arm) else {
             return false;
         };
-        self.gradient_from(f, &record.pose_exps, u, dt, lam, None, gx, gu);
+        self.gradient_from(f, arm, &record.pose_exps, u, dt, lam, None, gx, gu);
         true
     }
 
@@ -803,10 +878,10 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         gu: &mut [f64],
         record: &StageRecord<A, N>,
     ) -> bool {
-        let (Some(lim), Some(f)) = (&self.limits, &record.forward) else {
+        let (Some(lim), Some(f), Some(arm)) = (&self.limits, &record.forward, &record.arm) else {
             return false;
         };
-        let torque_tape = record.torque.as_ref().map(|t| &t.1);
+        let torque_tape = record.torque().map(|t| &t.1);
         if dt <= 0.0 || (lim.has_torque && torque_tape.is_none()) {
             return false;
         }
@@ -816,7 +891,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
             w,
             torque_tape,
         };
-        self.gradient_from(f, &record.pose_exps, u, dt, lam, Some(seeds), gx, gu);
+        self.gradient_from(f, arm, &record.pose_exps, u, dt, lam, Some(seeds), gx, gu);
         true
     }
 
@@ -832,7 +907,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let Some(f) = &record.forward else {
             return write_nan(out);
         };
-        let tau = record.torque.as_ref().map_or_else(SVector::zeros, |t| t.0);
+        let tau = record.torque().map_or_else(SVector::zeros, |t| t.0);
         Self::constraints_from(f, x, lim, &tau, out);
     }
 
@@ -849,16 +924,16 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let Some(lim) = &self.limits else {
             return true;
         };
-        let Some(f) = &record.forward else {
+        let (Some(f), Some(arm)) = (&record.forward, &record.arm) else {
             return false;
         };
         let seeds = ConstraintSeeds {
             lim,
             x,
             w,
-            torque_tape: record.torque.as_ref().map(|t| &t.1),
+            torque_tape: record.torque().map(|t| &t.1),
         };
-        self.constraint_vjp_from(f, seeds, gx, gu);
+        self.constraint_vjp_from(f, arm, seeds, gx, gu);
         true
     }
 
@@ -905,11 +980,12 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         if dt <= 0.0 {
             return false;
         }
-        let Some(f) = self.forward(x, u) else {
+        let mut arm = ArmPass::new(&self.arm);
+        let Some(f) = self.forward(x, u, &mut arm) else {
             return false;
         };
         let exps = pose_exponentials(&Self::pose_motions(&f), dt);
-        self.gradient_from(&f, &exps, u, dt, lam, None, gx, gu);
+        self.gradient_from(&f, &arm, &exps, u, dt, lam, None, gx, gu);
         true
     }
 
@@ -960,11 +1036,12 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
     /// Model §12 (module [`super::limits`]): `c_j = k_j · value_j − offset_j`.
     fn constraints<S: Real>(&self, _t: S, x: &[S], u: &[S], out: &mut [S]) {
         let Some(lim) = &self.limits else { return };
-        let Some(f) = self.forward(x, u) else {
+        let mut arm = ArmPass::new(&self.arm);
+        let Some(f) = self.forward(x, u, &mut arm) else {
             return write_nan(out);
         };
         let tau = if lim.has_torque {
-            self.predicted_torque(&f, x, lim).0
+            self.predicted_torque(&f, &arm, x, lim).0
         } else {
             SVector::zeros()
         };
@@ -985,17 +1062,20 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let Some(lim) = &self.limits else {
             return true;
         };
-        let Some(f) = self.forward(x, u) else {
+        let mut arm = ArmPass::new(&self.arm);
+        let Some(f) = self.forward(x, u, &mut arm) else {
             return false;
         };
-        let tape = lim.has_torque.then(|| self.predicted_torque(&f, x, lim).1);
+        let tape = lim
+            .has_torque
+            .then(|| self.predicted_torque(&f, &arm, x, lim).1);
         let seeds = ConstraintSeeds {
             lim,
             x,
             w,
             torque_tape: tape.as_ref(),
         };
-        self.constraint_vjp_from(&f, seeds, gx, gu);
+        self.constraint_vjp_from(&f, &arm, seeds, gx, gu);
         true
     }
 }
@@ -1005,13 +1085,17 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
     /// pass: their seeds on `q`, `q̇`, `ξ` (the start speed `ξ + q̇_d⁻`), `q̇_d⁻` and the torque,
     /// and the torque's reverse pass (`τ = J_bᵀβ + u_ξ + M a_d + C(q, q̇) d + g`,
     /// `a_d = (d − q̇_d⁻)/Δτ_s`) into `q`, `q̇`, `d` and `q̇_d⁻`. The torque's `u_ξ` and `J_bᵀβ`
-    /// terms are left to the caller (`b_tau`).
+    /// terms are left to the caller (`b_tau`). With `stage_b_r` (torque limits), the stage's
+    /// `−∇σ`, `σ = b_rᵀ(Mξ̇ + Cξ)`, is added to `b_q`, `b_dq`, `b_xi`, its reverse sweep fused
+    /// with the torque's ([`FixedArm::dynamics_torque_vjp`], seed `−b_r`).
     #[inline(always)]
     fn constraint_adjoint(
         &self,
         f: &Forward<A, f64, N>,
+        arm: &ArmPass<A, f64, N>,
         seeds: ConstraintSeeds<'_, A, N>,
         scale: f64,
+        stage_b_r: Option<&SVector<f64, N>>,
     ) -> ConstraintAdjoint<N> {
         let ConstraintSeeds {
             lim,
@@ -1043,11 +1127,27 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         if lim.has_torque {
             let a_d = (f.d - Self::previous_reference(x)) / lim.step;
             let tape = torque_tape.expect("the torque pass's tape with torque limits");
-            let (sq, sv, sw) = self
-                .arm
-                .torque_vjp(&f.kin, tape, &f.dq, &f.d, &a_d, &ca.b_tau);
-            ca.b_q += sq;
-            ca.b_dq += sv;
+            let sw = if let Some(b_r) = stage_b_r {
+                let [gq, gv, gxi, gd] = self.arm.dynamics_torque_vjp(
+                    &arm.kin,
+                    &arm.tape,
+                    tape,
+                    &f.dq,
+                    (&f.x.xi, &f.dxi, &-b_r),
+                    (&f.d, &a_d, &ca.b_tau),
+                );
+                ca.b_q += gq;
+                ca.b_dq += gv;
+                ca.b_xi += gxi;
+                gd
+            } else {
+                let (sq, sv, sw) = self
+                    .arm
+                    .torque_vjp(&arm.kin, &arm.tape, tape, &f.dq, &f.d, &a_d, &ca.b_tau);
+                ca.b_q += sq;
+                ca.b_dq += sv;
+                sw
+            };
             let mb = f.mass * ca.b_tau / lim.step;
             ca.b_d += sw + mb;
             ca.b_delay -= mb;
@@ -1061,12 +1161,13 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
     fn constraint_vjp_from(
         &self,
         f: &Forward<A, f64, N>,
+        arm: &ArmPass<A, f64, N>,
         seeds: ConstraintSeeds<'_, A, N>,
         gx: &mut [f64],
         gu: &mut [f64],
     ) {
         let has_torque = seeds.lim.has_torque;
-        let ca = self.constraint_adjoint(f, seeds, 1.0);
+        let ca = self.constraint_adjoint(f, arm, seeds, 1.0, None);
         let l = super::layout::Layout::new(N);
         for i in 0..N {
             gx[Self::DELAY + i] += ca.b_delay[i];
@@ -1097,7 +1198,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         let (b_j_pinv, b_a) = f.pinv.vjp(&f.jb, &f.a, &f.d, &b_d);
         b_j += b_j_pinv;
         let b_uc = self.ad_gd_t(&self.g_d, &b_a);
-        let b_q = ca.b_q + self.arm.jacobian_vjp(&f.kin, &f.jb, &b_j);
+        let b_q = ca.b_q + self.arm.jacobian_vjp(&arm.kin, &f.jb, &b_j);
         for (g, b) in gx[l.q()].iter_mut().zip(b_q.iter()) {
             *g += b;
         }
