@@ -460,6 +460,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
     }
 
     /// [`Self::predicted_torque`] with the tape written into `tape`.
+    #[inline(always)]
     fn predicted_torque_into(
         &self,
         f: &Forward<A, f64, N>,
@@ -511,6 +512,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
 
     /// The constraint values (model §12) from a stage's forward quantities and, with torque
     /// limits, the predicted torque.
+    #[inline(always)]
     fn constraints_from<S: Real>(
         f: &Forward<A, S, N>,
         x: &[S],

@@ -18,7 +18,7 @@ use nalgebra::{DMatrix, DVector, Matrix3, Matrix6xX, Vector3, Vector6};
 use std::ops::IndexMut;
 
 /// `X_i(q_i)` of every body into `x` (`q`, `x`: n entries).
-#[inline]
+#[inline(always)]
 pub(crate) fn joint_transforms_into<S: Real>(chain: &SerialChain, q: &[S], x: &mut [Pose<S>]) {
     let bodies = chain.links(q.len()).bodies;
     if chain.revolute_z() {

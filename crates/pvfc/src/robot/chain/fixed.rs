@@ -145,6 +145,7 @@ impl<const N: usize> FixedChain<N> {
 
     /// `(∂σ/∂q, ∂σ/∂v, ∂σ/∂v_r)` of `σ = bᵀ τ` at a tape; with `ar`, at `a_r = ar` from the
     /// tape of the pass with `a_r = 0` ([`rnea_vjp_into`]).
+    #[inline(always)]
     fn rnea_vjp(
         &self,
         x: &[Pose<f64>; N],
@@ -198,12 +199,14 @@ impl<const N: usize> FixedArm<N> for FixedChain<N> {
         joint_transforms_into(&self.chain, q.as_slice(), x);
     }
 
+    #[inline(always)]
     fn hand_jacobian<S: Real>(&self, x: &[Pose<S>; N]) -> SMatrix<S, 6, N> {
         let mut jb = SMatrix::<S, 6, N>::zeros();
         body_jacobian_into(&self.chain, x, &mut jb);
         jb
     }
 
+    #[inline(always)]
     fn inertia<S: Real>(&self, x: &[Pose<S>; N]) -> SMatrix<S, N, N> {
         let zero = SpatialInertia {
             m: S::zero(),
@@ -325,6 +328,7 @@ impl<const N: usize> FixedArm<N> for FixedChain<N> {
 
     /// Both reverse sweeps in one pass over the bodies, the chain of `∂/∂v_i` (linear in the
     /// seeds, the same `v`) once for their sum.
+    #[inline(always)]
     fn dynamics_torque_vjp(
         &self,
         x: &[Pose<f64>; N],
@@ -360,6 +364,7 @@ impl<const N: usize> FixedArm<N> for FixedChain<N> {
         [gq, gv, gw, gw2]
     }
 
+    #[inline(always)]
     fn jacobian_vjp(
         &self,
         _x: &[Pose<f64>; N],

@@ -48,6 +48,7 @@ impl<S: Real> SpatialInertia<S> {
     /// `h' = R h + m p`, `I_o' = R I_o Rᵀ − p̂ (Rh)^ − (Rh)^ p̂ − m p̂ p̂`, the hat products by
     /// `â b̂ = b aᵀ − (aᵀb) 1`: `I_o' = R I_o Rᵀ − Rh pᵀ − p (Rh + m p)ᵀ + (2 pᵀRh + m pᵀp) 1`;
     /// symmetric: its upper triangle, mirrored.
+    #[inline(always)]
     pub(crate) fn expressed_in_parent(&self, x: &Pose<S>) -> Self {
         let r = &x.r;
         let rh = r * self.h;
