@@ -37,3 +37,23 @@ pub fn force_portable(portable: bool) {
 pub fn avx_in_use() -> bool {
     use_avx()
 }
+
+/// Runs `f` in the AVX build where [`crate::simd`] chooses it (else as it is): for evaluating a
+/// problem's own functions the way the sweeps do, e.g. to time one stage. `f` is compiled for
+/// AVX where the compiler inlines it here (a closure called once is).
+#[inline]
+pub fn run<R>(f: impl FnOnce() -> R) -> R {
+    #[cfg(target_arch = "x86_64")]
+    if use_avx() {
+        // SAFETY: `use_avx` checked that the CPU supports AVX.
+        return unsafe { run_avx(f) };
+    }
+    f()
+}
+
+/// [`run`]'s AVX build.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+fn run_avx<R>(f: impl FnOnce() -> R) -> R {
+    f()
+}

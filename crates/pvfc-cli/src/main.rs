@@ -639,8 +639,8 @@ fn print_run(
     let mut warnings = Vec::new();
     if let Some(s) = &report.solver {
         out(&format!(
-            "solver: {} updates, mean {:.1} µs, p99 {:.1} µs, max {:.1} µs; {} deadline misses; {} fallbacks; max ‖F‖ {:.3e}\n",
-            s.updates, s.mean_update_us, s.p99_update_us, s.max_update_us, s.deadline_misses, s.fallbacks, s.max_residual
+            "solver ({} build): {} updates, mean {:.1} µs, p99 {:.1} µs, max {:.1} µs; {} deadline misses; {} fallbacks; max ‖F‖ {:.3e}\n",
+            pvfc::ocp::solver_build(), s.updates, s.mean_update_us, s.p99_update_us, s.max_update_us, s.deadline_misses, s.fallbacks, s.max_residual
         ))?;
         match &s.initial_solve {
             Some(i) => out(&format!("initial solve: {}\n", i.line()))?,

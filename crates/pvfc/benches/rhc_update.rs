@@ -178,17 +178,25 @@ fn bench_closed_loop(c: &mut Criterion) {
     let states = recorded_states(&setup);
     let mut g = c.benchmark_group("rhc_closed_loop");
     g.measurement_time(Duration::from_secs(5)).sample_size(20);
-    g.bench_function("paper_T0.02_N20_hand_3s_replay_per_update", |b| {
-        b.iter_custom(|iters| {
-            replay(iters, &states, 1e-3, || {
-                converged(
-                    paper_model(&setup),
-                    settings(0.02, 20, 1e-3, 10, None),
-                    &states[0],
-                )
-            })
-        })
-    });
+    // The build the CPU chooses (AVX where it has it), then the portable build for comparison.
+    for (suffix, portable) in [("", false), ("_portable", true)] {
+        cgmres::simd::force_portable(portable);
+        g.bench_function(
+            format!("paper_T0.02_N20_hand_3s_replay_per_update{suffix}"),
+            |b| {
+                b.iter_custom(|iters| {
+                    replay(iters, &states, 1e-3, || {
+                        converged(
+                            paper_model(&setup),
+                            settings(0.02, 20, 1e-3, 10, None),
+                            &states[0],
+                        )
+                    })
+                })
+            },
+        );
+    }
+    cgmres::simd::force_portable(false);
     // Issue #15's settings: the paper OCP replaying paper-sim's closed loop at k_max = 10 and 5
     // (T = 0.02 s, N = 20) and k_max = 5 at T = 1 s, N = 100, single and multiple shooting.
     for (horizon, steps, k_max, shooting) in [
@@ -253,6 +261,8 @@ fn bench_stage(c: &mut Criterion) {
         <VisualServoModel<pvfc::robot::Planar2, 2> as OcpProblem>::StageRecord::default();
     let mut g = c.benchmark_group("rhc_stage");
     g.measurement_time(Duration::from_secs(3)).sample_size(30);
+    // The portable build, then the AVX build that the sweeps run where the CPU has AVX.
+    cgmres::simd::force_portable(true);
     g.bench_function("paper_step_plus_stage_gradient", |b| {
         b.iter(|| {
             p.step_recorded(0.0, black_box(&x), black_box(&u), dt, &mut xn, &mut record);
@@ -269,6 +279,27 @@ fn bench_stage(c: &mut Criterion) {
             black_box(&xn);
         })
     });
+    cgmres::simd::force_portable(false);
+    if cgmres::simd::avx_in_use() {
+        g.bench_function("paper_step_plus_stage_gradient_avx", |b| {
+            b.iter(|| {
+                cgmres::simd::run(|| {
+                    p.step_recorded(0.0, black_box(&x), black_box(&u), dt, &mut xn, &mut record);
+                    black_box(p.stage_gradient_recorded(
+                        0.0,
+                        &x,
+                        &u,
+                        dt,
+                        black_box(&lam),
+                        &mut gx,
+                        &mut gu,
+                        &record,
+                    ));
+                });
+                black_box(&xn);
+            })
+        });
+    }
     g.finish();
 }
 
@@ -513,28 +544,32 @@ fn bench_arms_kmax5(c: &mut Criterion) {
         pvfc::simulate(&setup.world, &setup.sim, &mut rec).expect("runs");
         let (states, qs, first) = (rec.states, rec.q, rec.first.expect("an update"));
         let period = setup.sim.timing.control_period;
-        g.bench_function(format!("{name}_kmax5_4s_replay_per_update"), |b| {
-            b.iter_custom(|iters| {
-                let mut total = Duration::ZERO;
-                let mut done = 0u64;
-                while done < iters {
-                    let mut ctl = setup.rhc_controller().expect("valid");
-                    let solver = ctl.solver_mut();
-                    solver.set_solution(&first).expect("solution");
-                    for (k, (x, (q, gq))) in states.iter().zip(&qs).enumerate().skip(1) {
-                        if done == iters {
-                            break;
+        for (suffix, portable) in [("", false), ("_portable", true)] {
+            cgmres::simd::force_portable(portable);
+            g.bench_function(format!("{name}_kmax5_4s_replay_per_update{suffix}"), |b| {
+                b.iter_custom(|iters| {
+                    let mut total = Duration::ZERO;
+                    let mut done = 0u64;
+                    while done < iters {
+                        let mut ctl = setup.rhc_controller().expect("valid");
+                        let solver = ctl.solver_mut();
+                        solver.set_solution(&first).expect("solution");
+                        for (k, (x, (q, gq))) in states.iter().zip(&qs).enumerate().skip(1) {
+                            if done == iters {
+                                break;
+                            }
+                            solver.set_operating_point(q, gq);
+                            let start = std::time::Instant::now();
+                            let _ = black_box(solver.update(k as f64 * period, black_box(x)));
+                            total += start.elapsed();
+                            done += 1;
                         }
-                        solver.set_operating_point(q, gq);
-                        let start = std::time::Instant::now();
-                        let _ = black_box(solver.update(k as f64 * period, black_box(x)));
-                        total += start.elapsed();
-                        done += 1;
                     }
-                }
-                total
-            })
-        });
+                    total
+                })
+            });
+        }
+        cgmres::simd::force_portable(false);
     }
     g.finish();
 }

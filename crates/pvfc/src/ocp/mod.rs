@@ -28,6 +28,16 @@ use crate::error_system::CostWeights;
 use crate::lie::Pose;
 use crate::robot::chain::FixedChain;
 use crate::robot::{Arm, FixedArm, Manipulator};
+/// The instruction-set build the solver's sweeps run ([`cgmres::simd`]): `"AVX"` or
+/// `"portable"` (bitwise the same results; for reports next to timings).
+pub fn solver_build() -> &'static str {
+    if cgmres::simd::avx_in_use() {
+        "AVX"
+    } else {
+        "portable"
+    }
+}
+
 use cgmres::{
     Cgmres, CgmresError, GlobalOptions, GlobalReport, NewtonReport, OcpProblem, SecondOrder,
     Settings, UpdateReport,
