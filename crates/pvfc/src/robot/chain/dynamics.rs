@@ -117,8 +117,8 @@ fn crba_kernel<S: Real, M: IndexMut<(usize, usize), Output = S>, A: Subspace<S>>
 }
 
 /// What one passivity RNEA pass keeps per body (body frames): `v_i`, `v_{r,i}`, `I_i v_i`,
-/// `I_i v_{r,i}`, the parent's acceleration seen in body i `X_i⁻¹ a_{i−1}`, and the total wrench
-/// `F_i` joint i transmits.
+/// `I_i v_{r,i}`, the parent's acceleration seen in body i `X_i⁻¹ a_{i−1}`, the total wrench
+/// `F_i` joint i transmits, and the velocity product `B(v_i) v_{r,i}`.
 pub(crate) struct RneaTape<'a, S: Real> {
     pub v: &'a mut [Vector6<S>],
     pub vr: &'a mut [Vector6<S>],
@@ -126,6 +126,7 @@ pub(crate) struct RneaTape<'a, S: Real> {
     pub ivr: &'a mut [Vector6<S>],
     pub ap: &'a mut [Vector6<S>],
     pub f: &'a mut [Vector6<S>],
+    pub b: &'a mut [Vector6<S>],
 }
 
 /// A read-only [`RneaTape`], for the reverse sweep.
@@ -139,14 +140,16 @@ pub(crate) struct RneaTapeRef<'a> {
 }
 
 /// The body quantities of an earlier pass at the same `q` and `v` (its tape's `v`, `v_r`,
-/// `I v`, `I v_r`), for a pass with `v_r = v − v'_r` (`v'_r` the earlier pass's): `v_i` and
-/// `I_i v_i` are read, and `v_r,i = v_i − v'_r,i`, `I_i v_r,i = I_i v_i − I_i v'_r,i` follow by
-/// linearity (`v_r,i = J_i v_r`) instead of by the recursion.
+/// `I v`, `I v_r`, `B(v) v_r`), for a pass with `v_r = v − v'_r` (`v'_r` the earlier pass's):
+/// `v_i` and `I_i v_i` are read, and `v_r,i = v_i − v'_r,i`, `I_i v_r,i = I_i v_i − I_i v'_r,i`,
+/// `B(v_i) v_r,i = v_i ×* I_i v_i − B(v_i) v'_r,i` follow by linearity (`v_r,i = J_i v_r`,
+/// `B(v) v = v ×* I v`) instead of by the recursion and the products.
 pub(crate) struct SameV<'a, S: Real> {
     pub v: &'a [Vector6<S>],
     pub vr: &'a [Vector6<S>],
     pub iv: &'a [Vector6<S>],
     pub ivr: &'a [Vector6<S>],
+    pub b: &'a [Vector6<S>],
 }
 
 /// Passivity RNEA from the joint transforms: `τ = M(q) a_r + C(q, v) v_r (+ g(q))` into `tau`,
@@ -226,11 +229,16 @@ fn passivity_rnea_kernel<S: Real, A: Subspace<S>>(
         // a_i = X⁻¹ a_{i−1} + S a_r + v_r,i × S v_i  (= J_i a_r + J̇_i v_r).
         let ai = ap + s.times(a_r[i]) + s.cross_motion_by(&vri, v[i]);
         // f = I a + B(v) v_r, B(v) w = ½ (v ×* I w + w ×* I v + I (v × w)).
-        let b = (cross_force(&vi, &ivr)
-            + cross_force(&vri, &iv)
-            + inertia.apply(&cross_motion(&vi, &vri)))
-            * half;
+        let b = if let Some(g) = given_v {
+            cross_force(&vi, &iv) - g.b[i]
+        } else {
+            (cross_force(&vi, &ivr)
+                + cross_force(&vri, &iv)
+                + inertia.apply(&cross_motion(&vi, &vri)))
+                * half
+        };
         t.f[i] = inertia.apply(&ai) + b;
+        t.b[i] = b;
         if given_v.is_none() {
             t.v[i] = vi;
             t.iv[i] = iv;
@@ -462,6 +470,7 @@ pub struct ChainData<S: Real> {
     ivr: Vec<Vector6<S>>,
     ap: Vec<Vector6<S>>,
     f: Vec<Vector6<S>>,
+    b: Vec<Vector6<S>>,
     ic: Vec<SpatialInertia<S>>,
     /// World poses of the bodies after [`forward_kinematics`].
     pub body_poses: Vec<Pose<S>>,
@@ -491,6 +500,7 @@ impl<S: Real> ChainData<S> {
             ivr: vec![z6; n],
             ap: vec![z6; n],
             f: vec![z6; n],
+            b: vec![z6; n],
             ic: vec![zi; n],
             body_poses: vec![Pose::identity(); n],
             tau: DVector::zeros(n),
@@ -517,6 +527,7 @@ impl<S: Real> ChainData<S> {
             ivr: &mut self.ivr,
             ap: &mut self.ap,
             f: &mut self.f,
+            b: &mut self.b,
         };
         passivity_rnea_into(
             model,
@@ -744,8 +755,8 @@ mod tests {
             let mut taus = Vec::new();
             for dense in [false, true] {
                 let z6 = Vector6::zeros();
-                let mut bufs = vec![vec![z6; n]; 6];
-                let [bv, bvr, biv, bivr, bap, bf] = &mut bufs[..] else {
+                let mut bufs = vec![vec![z6; n]; 7];
+                let [bv, bvr, biv, bivr, bap, bf, bb] = &mut bufs[..] else {
                     unreachable!()
                 };
                 let mut t = RneaTape {
@@ -755,6 +766,7 @@ mod tests {
                     ivr: bivr,
                     ap: bap,
                     f: bf,
+                    b: bb,
                 };
                 let mut tau = vec![0.0; n];
                 if dense {
@@ -805,12 +817,12 @@ mod tests {
             axis: impl Fn(usize) -> A,
         ) -> Buffers {
             let n = x.len();
-            let mut bufs = vec![vec![Vector6::zeros(); n]; 6];
+            let mut bufs = vec![vec![Vector6::zeros(); n]; 7];
             if let Some(g) = given {
                 bufs[0] = g[0].clone();
                 bufs[2] = g[2].clone();
             }
-            let [bv, bvr, biv, bivr, bap, bf] = &mut bufs[..] else {
+            let [bv, bvr, biv, bivr, bap, bf, bb] = &mut bufs[..] else {
                 unreachable!()
             };
             let mut t = RneaTape {
@@ -820,6 +832,7 @@ mod tests {
                 ivr: bivr,
                 ap: bap,
                 f: bf,
+                b: bb,
             };
             let mut tau = vec![0.0; n];
             let given = given.map(|g| SameV {
@@ -827,6 +840,7 @@ mod tests {
                 vr: &g[1],
                 iv: &g[2],
                 ivr: &g[3],
+                b: &g[6],
             });
             passivity_rnea_kernel(
                 chain,
@@ -913,7 +927,7 @@ mod tests {
             // On the earlier pass's body velocities, v_r,i = v_i − v'_r,i: the plain pass's
             // values.
             let plain = pass(chain, x, (&v, &vr2, &ar2), None, axis);
-            for k in 1..7 {
+            for k in 1..8 {
                 for (a, b) in t2[k].iter().zip(&plain[k]) {
                     for r in 0..6 {
                         let e = a[r] - b[r];

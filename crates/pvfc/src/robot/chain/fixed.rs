@@ -48,6 +48,7 @@ pub struct ChainTape<S: Real, const N: usize> {
     ivr: [Vector6<S>; N],
     ap: [Vector6<S>; N],
     f: [Vector6<S>; N],
+    b: [Vector6<S>; N],
 }
 
 impl<S: Real, const N: usize> ChainTape<S, N> {
@@ -60,6 +61,7 @@ impl<S: Real, const N: usize> ChainTape<S, N> {
             ivr: [z; N],
             ap: [z; N],
             f: [z; N],
+            b: [z; N],
         }
     }
 
@@ -71,6 +73,7 @@ impl<S: Real, const N: usize> ChainTape<S, N> {
             ivr: &mut self.ivr,
             ap: &mut self.ap,
             f: &mut self.f,
+            b: &mut self.b,
         }
     }
 }
@@ -254,7 +257,8 @@ impl<const N: usize> FixedArm<N> for FixedChain<N> {
     }
 
     /// One passivity RNEA with `v_r = w`, `a_r = a` on the body velocities of `same_v`
-    /// (`v_i`, `I_i v_i` read, `J_i w = v_i − J_i w'`; `mass` is not read);
+    /// (`v_i`, `I_i v_i` read, `J_i w = v_i − J_i w'`, `B(v_i) J_i w = v_i ×* I_i v_i −
+    /// B(v_i) J_i w'`; `mass` is not read);
     /// `tape.v`, `tape.iv` are not written (the reverse sweeps read `same_v`'s).
     #[inline(always)]
     fn torque_pass_into<S: Real>(
@@ -280,6 +284,7 @@ impl<const N: usize> FixedArm<N> for FixedChain<N> {
                 vr: &same_v.vr,
                 iv: &same_v.iv,
                 ivr: &same_v.ivr,
+                b: &same_v.b,
             }),
             &mut tape.view(),
             tau.as_mut_slice(),
