@@ -8,17 +8,31 @@
 //! tests that run both builds).
 
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::OnceLock;
 
 /// Set by [`force_portable`].
 static PORTABLE: AtomicBool = AtomicBool::new(false);
 
-/// Whether the AVX builds run: the CPU has AVX (checked at run time, cached by std) and
-/// [`force_portable`] is off.
+/// The environment variable that selects the portable build for the whole process when set to
+/// anything but `0` (e.g. under valgrind, whose decoder lacks some AVX instructions).
+pub const PORTABLE_ENV: &str = "CGMRES_PORTABLE";
+
+/// Whether [`PORTABLE_ENV`] asks for the portable build (read once).
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+fn portable_from_env() -> bool {
+    static FROM_ENV: OnceLock<bool> = OnceLock::new();
+    *FROM_ENV.get_or_init(|| std::env::var_os(PORTABLE_ENV).is_some_and(|v| v != "0"))
+}
+
+/// Whether the AVX builds run: the CPU has AVX (checked at run time, cached by std), and
+/// neither [`force_portable`] nor [`PORTABLE_ENV`] asks for the portable build.
 #[inline]
 pub(crate) fn use_avx() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        !PORTABLE.load(Ordering::Relaxed) && std::arch::is_x86_feature_detected!("avx")
+        !PORTABLE.load(Ordering::Relaxed)
+            && std::arch::is_x86_feature_detected!("avx")
+            && !portable_from_env()
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
