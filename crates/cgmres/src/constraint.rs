@@ -109,8 +109,8 @@ impl Constraints {
     /// The barrier's multipliers of one stage, `ν_j = `[`Barrier::derivative`]`(c_j)` (minus
     /// the centre's), kept for [`Constraints::multipliers`]; `false` when every one is exactly
     /// zero (each slack beyond an activated barrier's reach: the stage's barrier terms and their
-    /// gradient vanish).
-    #[inline]
+    /// gradient vanish). Inlined: it runs in the sweep's build ([`crate::simd`]).
+    #[inline(always)]
     pub(crate) fn stage_multipliers<P: OcpProblem>(
         &mut self,
         p: &P,

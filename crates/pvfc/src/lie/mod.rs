@@ -135,6 +135,7 @@ impl<S: Real> Pose<S> {
     }
 
     /// `g⁻¹ = (−Rᵀp, Rᵀ)`.
+    #[inline(always)]
     pub fn inverse(&self) -> Self {
         let rt = self.r.transpose();
         Self {
@@ -210,6 +211,7 @@ impl<S: Real> Mul for Pose<S> {
     type Output = Pose<S>;
 
     /// Composition `g_ac = g_ab g_bc`.
+    #[inline(always)]
     fn mul(self, rhs: Pose<S>) -> Pose<S> {
         Pose {
             p: self.r * rhs.p + self.p,

@@ -29,7 +29,7 @@ use crate::lie::{
 use crate::robot::FixedArm;
 use crate::scalar::{c, re, Real};
 use cgmres::{Barrier, OcpProblem};
-use nalgebra::{Cholesky, Const, SMatrix, SVector, Vector3, Vector6};
+use nalgebra::{Cholesky, SMatrix, SVector, Vector3, Vector6};
 
 /// The OCP of model §8.1 with the prediction model of §8.3, for an arm `A` of `N` joints.
 #[derive(Clone, Debug)]
@@ -46,23 +46,39 @@ pub struct VisualServoModel<A, const N: usize> {
     rd_identity: bool,
 }
 
+/// The largest `|entry|`, by plain comparisons: NaN entries are skipped, as `f64::max` skips
+/// them, without its compare and blend per entry (a NaN reaches a pivot or the result, where
+/// the factorisations' and the solver's checks catch it).
+#[inline(always)]
+fn max_abs<S: Real>(m: &[S]) -> f64 {
+    m.iter().fold(0.0f64, |acc, v| {
+        let a = re(*v).abs();
+        if a > acc {
+            a
+        } else {
+            acc
+        }
+    })
+}
+
 /// A factorised symmetric positive definite N × N matrix: an explicit inverse for N ≤ 2 (cheaper
 /// than a factorisation), a Cholesky factor above.
 #[derive(Clone, Debug)]
 enum Spd<S: Real, const N: usize> {
     Inverse(SMatrix<S, N, N>),
-    Cholesky(Cholesky<S, Const<N>>),
+    Cholesky(Llt<S, N>),
 }
 
 impl<S: Real, const N: usize> Spd<S, N> {
     /// `None` when `m` is singular or not positive definite (relative tolerance 1e-12 on the
     /// determinant for the explicit inverse).
+    #[inline(always)]
     fn factor(m: SMatrix<S, N, N>) -> Option<Self> {
         match N {
             1 => (re(m[(0, 0)]) > 0.0).then(|| Self::Inverse(m.map(|v| S::one() / v))),
             2 => {
                 let det = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)];
-                let scale = m.iter().fold(0.0f64, |a, v| a.max(re(*v).abs()));
+                let scale = max_abs(m.as_slice());
                 if !(re(det).abs() > 1e-12 * scale * scale && re(m[(0, 0)]) > 0.0) {
                     return None;
                 }
@@ -74,16 +90,77 @@ impl<S: Real, const N: usize> Spd<S, N> {
                 // One division: the entries times 1/det (round-off apart, inv / det).
                 Some(Self::Inverse(inv * (S::one() / det)))
             }
-            _ => m.cholesky().map(Self::Cholesky),
+            _ => Llt::factor(&m).map(Self::Cholesky),
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn solve(&self, b: &SVector<S, N>) -> SVector<S, N> {
         match self {
             Self::Inverse(inv) => inv * b,
             Self::Cholesky(ch) => ch.solve(b),
         }
+    }
+}
+
+/// `M = L Lᵀ`, `L` lower triangular (its upper part zero) with the reciprocals of its diagonal
+/// kept for the solves: a Cholesky factorisation written out for the fixed `N`, so that it and
+/// its solves inline into the sweep (nalgebra's are calls, ≈ 1.7 % of a 6-joint update).
+#[derive(Clone, Debug)]
+struct Llt<S: Real, const N: usize> {
+    l: SMatrix<S, N, N>,
+    inv_diag: SVector<S, N>,
+}
+
+impl<S: Real, const N: usize> Llt<S, N> {
+    /// `None` unless every pivot is positive (`m` not positive definite, or NaN).
+    #[inline(always)]
+    fn factor(m: &SMatrix<S, N, N>) -> Option<Self> {
+        let mut l = SMatrix::<S, N, N>::zeros();
+        let mut inv_diag = SVector::<S, N>::zeros();
+        for j in 0..N {
+            let mut d = m[(j, j)];
+            for k in 0..j {
+                d -= l[(j, k)] * l[(j, k)];
+            }
+            if !(re(d) > 0.0) {
+                return None;
+            }
+            let ljj = d.sqrt();
+            let inv = S::one() / ljj;
+            l[(j, j)] = ljj;
+            inv_diag[j] = inv;
+            for i in j + 1..N {
+                let mut s = m[(i, j)];
+                for k in 0..j {
+                    s -= l[(i, k)] * l[(j, k)];
+                }
+                l[(i, j)] = s * inv;
+            }
+        }
+        Some(Self { l, inv_diag })
+    }
+
+    /// `M⁻¹ b`: `L y = b`, then `Lᵀ x = y`.
+    #[inline(always)]
+    fn solve(&self, b: &SVector<S, N>) -> SVector<S, N> {
+        let (l, inv) = (&self.l, &self.inv_diag);
+        let mut y = *b;
+        for i in 0..N {
+            let mut s = y[i];
+            for k in 0..i {
+                s -= l[(i, k)] * y[k];
+            }
+            y[i] = s * inv[i];
+        }
+        for i in (0..N).rev() {
+            let mut s = y[i];
+            for k in i + 1..N {
+                s -= l[(k, i)] * y[k];
+            }
+            y[i] = s * inv[i];
+        }
+        y
     }
 }
 
@@ -123,7 +200,7 @@ impl<S: Real, const N: usize> SquareLu<S, N> {
         debug_assert_eq!(N, 6);
         let mut lu = SMatrix::<S, N, N>::from_fn(|i, j| jb[(i, j)]);
         let mut perm = [0u8, 1, 2, 3, 4, 5];
-        let scale = jb.iter().fold(0.0f64, |m, v| m.max(re(*v).abs()));
+        let scale = max_abs(jb.as_slice());
         for k in 0..N {
             let mut p = k;
             for i in k + 1..N {
@@ -304,12 +381,48 @@ struct Forward<A: FixedArm<N>, S: Real, const N: usize> {
     arm: std::marker::PhantomData<A>,
 }
 
+impl<A: FixedArm<N>, S: Real, const N: usize> Forward<A, S, N> {
+    /// Storage for [`VisualServoModel::forward_into`] (zeros).
+    fn placeholder() -> Self {
+        let (z, zn) = (S::zero(), SVector::<S, N>::zeros());
+        Self {
+            x: State {
+                q: zn,
+                xi: zn,
+                p_ec: Vector3::zeros(),
+                quat_ec: [z; 4],
+                p_ee: Vector3::zeros(),
+                quat_ee: [z; 4],
+            },
+            u: Input {
+                u_xi: zn,
+                u_c: Vector6::zeros(),
+                u_e_v: Vector3::zeros(),
+                u_e_w: Vector3::zeros(),
+            },
+            jb: SMatrix::zeros(),
+            mass: SMatrix::zeros(),
+            m: Spd::Inverse(SMatrix::zeros()),
+            pinv: Pinv::Left(Spd::Inverse(SMatrix::zeros())),
+            a: Vector6::zeros(),
+            d: zn,
+            dq: zn,
+            beta_ec: Vector6::zeros(),
+            dxi: zn,
+            w: Vector6::zeros(),
+            arm: std::marker::PhantomData,
+        }
+    }
+}
+
 /// What the forward sweep keeps of one stage for the backward sweep
 /// ([`OcpProblem::StageRecord`]): the prediction model's forward quantities and, with torque
 /// limits, the predicted torque with the tape of its `C(q, q̇) d` pass.
 #[derive(Clone, Debug)]
 pub struct StageRecord<A: FixedArm<N>, const N: usize> {
+    /// The forward quantities, written in place once allocated (valid with `has_forward`).
     forward: Option<Forward<A, f64, N>>,
+    has_forward: bool,
     /// The arm's pass of `forward` (allocated by the first step).
     arm: Option<ArmPass<A, f64, N>>,
     /// The predicted torque and its tape, written in place once allocated (valid with
@@ -324,6 +437,7 @@ impl<A: FixedArm<N>, const N: usize> Default for StageRecord<A, N> {
     fn default() -> Self {
         Self {
             forward: None,
+            has_forward: false,
             arm: None,
             torque: None,
             has_torque: false,
@@ -333,6 +447,11 @@ impl<A: FixedArm<N>, const N: usize> Default for StageRecord<A, N> {
 }
 
 impl<A: FixedArm<N>, const N: usize> StageRecord<A, N> {
+    /// The forward quantities, if this sweep's stage has them.
+    fn forward(&self) -> Option<&Forward<A, f64, N>> {
+        self.forward.as_ref().filter(|_| self.has_forward)
+    }
+
     /// The predicted torque and its tape, if this sweep's stage has them.
     fn torque(&self) -> Option<&(SVector<f64, N>, A::Tape<f64>)> {
         self.torque.as_ref().filter(|_| self.has_torque)
@@ -558,9 +677,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         self.v_wo
     }
 
-    /// The prediction model at one stage; `None` where `J_bᵀJ_b` or `M` is singular. Inlined
-    /// into its callers so that its large result is built in place (measured: the copy of the
-    /// returned struct cost ≈ 3 % of a 6-joint update).
+    /// The prediction model at one stage; `None` where `J_bᵀJ_b` or `M` is singular.
     #[inline(always)]
     fn forward<S: Real>(
         &self,
@@ -568,43 +685,53 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         u: &[S],
         arm: &mut ArmPass<A, S, N>,
     ) -> Option<Forward<A, S, N>> {
-        let x = State::<S, N>::read(x);
-        let u = Input::<S, N>::read(u);
-        self.arm.kinematics_into(&x.q, &mut arm.kin);
+        let mut f = Forward::placeholder();
+        self.forward_into(x, u, arm, &mut f).then_some(f)
+    }
+
+    /// [`Self::forward`] written field by field into `f` (a stage record's): built by value and
+    /// moved, its ≈ 80 doubles went through the stack (measured: ≈ 10 % of the paper OCP's
+    /// stage). `false` where `J_bᵀJ_b` or `M` is singular (`f` then partly written).
+    #[inline(always)]
+    fn forward_into<S: Real>(
+        &self,
+        x: &[S],
+        u: &[S],
+        arm: &mut ArmPass<A, S, N>,
+        f: &mut Forward<A, S, N>,
+    ) -> bool {
+        f.x = State::<S, N>::read(x);
+        f.u = Input::<S, N>::read(u);
+        self.arm.kinematics_into(&f.x.q, &mut arm.kin);
         let kin = &arm.kin;
-        let jb = self.arm.hand_jacobian(kin);
-        let mass = self.arm.inertia(kin);
-        let m = Spd::factor(mass)?;
+        f.jb = self.arm.hand_jacobian(kin);
+        f.mass = self.arm.inertia(kin);
+        let Some(m) = Spd::factor(f.mass) else {
+            return false;
+        };
+        f.m = m;
         // q̇ = ξ + J_b† Ad(g_d) u_c.
         let g_d: Pose<S> = self.g_d.lift();
-        let a = self.ad_gd(&g_d, &u.u_c);
-        let (d, pinv) = Pinv::apply(&jb, &a)?;
-        let dq = x.xi + d;
+        f.a = self.ad_gd(&g_d, &f.u.u_c);
+        let Some((d, pinv)) = Pinv::apply(&f.jb, &f.a) else {
+            return false;
+        };
+        f.d = d;
+        f.pinv = pinv;
+        f.dq = f.x.xi + f.d;
         // ξ̇ = M⁻¹(−C(q, q̇)ξ + J_bᵀ Ad(g_d⁻¹)ᵀ e_c + u_ξ).
-        let er = quat::rotation_error(&x.quat_ec);
-        let e_c = Vector6::new(x.p_ec[0], x.p_ec[1], x.p_ec[2], er[0], er[1], er[2]);
-        let beta_ec = self.ad_gd_inv_t(&g_d, &e_c);
+        let er = quat::rotation_error(&f.x.quat_ec);
+        let p_ec = &f.x.p_ec;
+        let e_c = Vector6::new(p_ec[0], p_ec[1], p_ec[2], er[0], er[1], er[2]);
+        f.beta_ec = self.ad_gd_inv_t(&g_d, &e_c);
         let c_xi = self
             .arm
-            .coriolis_pass_into(&arm.kin, &dq, &x.xi, &mut arm.tape);
-        let dxi = m.solve(&(-c_xi + jb.transpose() * beta_ec + u.u_xi));
+            .coriolis_pass_into(&arm.kin, &f.dq, &f.x.xi, &mut arm.tape);
+        f.dxi =
+            f.m.solve(&(-c_xi + f.jb.transpose() * f.beta_ec + f.u.u_xi));
         // w = Ad(g_d⁻¹) J_b q̇.
-        let w = self.ad_gd_inv(&g_d, &(jb * dq));
-        Some(Forward {
-            x,
-            u,
-            jb,
-            mass,
-            m,
-            pinv,
-            a,
-            d,
-            dq,
-            beta_ec,
-            dxi,
-            w,
-            arm: std::marker::PhantomData,
-        })
+        f.w = self.ad_gd_inv(&g_d, &(f.jb * f.dq));
+        true
     }
 
     /// The reverse pass of a stage (module docs): `∂s/∂x` and `(∂s/∂u)/Δτ` of
@@ -827,11 +954,12 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
     ) {
         // The arm's pass in the record's storage once it has some (no tape built and moved).
         let arm = record.arm.get_or_insert_with(|| ArmPass::new(&self.arm));
-        record.forward = self.forward(x, u, arm);
+        let f = record.forward.get_or_insert_with(Forward::placeholder);
+        record.has_forward = self.forward_into(x, u, arm, f);
         record.has_torque = false;
-        let Some(f) = &record.forward else {
+        if !record.has_forward {
             return write_nan(xn);
-        };
+        }
         record.pose_exps = self.step_from(f, x, dt, xn);
         if let Some(lim) = self.limits.as_ref().filter(|l| l.has_torque) {
             match &mut record.torque {
@@ -857,7 +985,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         if dt <= 0.0 {
             return false;
         }
-        let (Some(f), Some(arm)) = (&record.forward, &record.arm) else {
+        let (Some(f), Some(arm)) = (record.forward(), &record.arm) else {
             return false;
         };
         self.gradient_from(f, arm, &record.pose_exps, u, dt, lam, None, gx, gu);
@@ -880,7 +1008,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         gu: &mut [f64],
         record: &StageRecord<A, N>,
     ) -> bool {
-        let (Some(lim), Some(f), Some(arm)) = (&self.limits, &record.forward, &record.arm) else {
+        let (Some(lim), Some(f), Some(arm)) = (&self.limits, record.forward(), &record.arm) else {
             return false;
         };
         let torque_tape = record.torque().map(|t| &t.1);
@@ -897,6 +1025,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         true
     }
 
+    #[inline(always)]
     fn constraints_recorded(
         &self,
         _t: f64,
@@ -906,7 +1035,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         record: &StageRecord<A, N>,
     ) {
         let Some(lim) = &self.limits else { return };
-        let Some(f) = &record.forward else {
+        let Some(f) = record.forward() else {
             return write_nan(out);
         };
         let tau = record.torque().map_or_else(SVector::zeros, |t| t.0);
@@ -926,7 +1055,7 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         let Some(lim) = &self.limits else {
             return true;
         };
-        let (Some(f), Some(arm)) = (&record.forward, &record.arm) else {
+        let (Some(f), Some(arm)) = (record.forward(), &record.arm) else {
             return false;
         };
         let seeds = ConstraintSeeds {
@@ -1210,5 +1339,52 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         for (g, b) in gu[l.u_c()].iter_mut().zip(b_uc.iter()) {
             *g += b;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{max_abs, Llt, Spd};
+    use nalgebra::{SMatrix, SVector};
+
+    /// The written-out Cholesky factor solves as nalgebra's does (to round-off), and refuses
+    /// what nalgebra refuses: an indefinite matrix, a singular one, a NaN.
+    #[test]
+    fn llt_solves_as_nalgebras_cholesky_and_refuses_indefinite_matrices() {
+        let a = SMatrix::<f64, 6, 6>::from_fn(|i, j| ((i * 7 + j * 3) % 11) as f64 / 5.0 - 1.0);
+        let m = a * a.transpose() + SMatrix::identity() * 0.1;
+        let b = SVector::<f64, 6>::from_fn(|i, _| 1.0 - 0.3 * i as f64);
+        let ours = Llt::factor(&m).expect("positive definite").solve(&b);
+        let theirs = m.cholesky().expect("positive definite").solve(&b);
+        let scale = theirs.amax();
+        assert!(
+            (ours - theirs).amax() <= 1e-13 * scale,
+            "{ours} vs {theirs}"
+        );
+        assert!((m * ours - b).amax() <= 1e-12 * b.amax());
+        // Through Spd, as the OCP uses it (N > 2).
+        let spd = Spd::factor(m).expect("positive definite");
+        assert_eq!(spd.solve(&b), ours);
+
+        let mut indefinite = m;
+        indefinite[(3, 3)] = -1.0;
+        assert!(Llt::factor(&indefinite).is_none());
+        assert!(indefinite.cholesky().is_none());
+        let singular = SMatrix::<f64, 3, 3>::from_fn(|i, j| (i + 1) as f64 * (j + 1) as f64);
+        assert!(Llt::factor(&singular).is_none());
+        let mut nan = m;
+        nan[(2, 2)] = f64::NAN;
+        assert!(Llt::factor(&nan).is_none());
+    }
+
+    /// `max_abs` is the largest magnitude, NaN entries skipped as `f64::max` skips them.
+    #[test]
+    fn max_abs_matches_f64_max() {
+        let v = [0.5, -3.0, f64::NAN, 2.0, -0.0];
+        let fold = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        assert_eq!(max_abs(&v), 3.0);
+        assert_eq!(max_abs(&v), fold);
+        assert_eq!(max_abs::<f64>(&[]), 0.0);
+        assert_eq!(max_abs(&[f64::NAN]), 0.0);
     }
 }

@@ -258,7 +258,8 @@ fn passivity_rnea_kernel<S: Real, A: Subspace<S>>(
 }
 
 /// A second reverse sweep fused into [`rnea_vjp_into`]: `σ₂ = b₂ᵀ τ` at another pass with the
-/// same `q` and `v` (its tape `t`, whose `v`, `iv` are not read: the first tape's are), its
+/// same `q` and `v` and with `v_r₂ = v − v_r` (the torque pass of [`SameV`]; its tape `t`,
+/// whose `v`, `iv` are not read: the first tape's are), its
 /// `∂σ₂/∂v_r` into `gvr`; `∂σ₂/∂q` and `∂σ₂/∂v` are added to the first sweep's. The chain of
 /// `∂/∂v_i`, linear in the seeds and the same in both passes, runs once for their sum. `bf` is
 /// scratch.
@@ -386,41 +387,42 @@ fn rnea_vjp_kernel<A: Subspace<f64>>(
         }
         let iy = inertia.apply(&y);
         let (vi, vri) = (t.v[i], t.vr[i]);
-        // f_i = I a_i + B(v_i) v_r,i (I v_i, I v_r,i from the tape).
+        // f_i = I a_i + B(v_i) v_r,i (I v_i, I v_r,i from the tape): B's adjoints are
+        // ∂/∂v_i ⟨z, B(v_i) v_r⟩ = ½ K(z; v_r), K(z; w) = −z ×* I w + I (z × w) + w ×* I z,
+        // and ∂/∂v_r = ½ L(z), L(z) = I (z × v_i) − z ×* I v_i − v_i ×* I z.
         let ba = ba_c + iy;
+        let mut bvr = bvr_c + half_l(inertia, &vi, &t.iv[i], &y, &iy).0;
+        // The second seed (its pass at v_r₂ = v − v_r, so K(z; v_r₂) = L(z) + 2 v_i ×* I z
+        // − K(z; v_r)): its ∂/∂v_i joins the first's as ½ K(y − y₂; v_r) + ½ L(y₂) + v_i ×* I y₂.
+        let (yd, iyd, seed2) = match second.as_ref() {
+            Some(sw) => {
+                let y2 = sw.bf[i];
+                let iy2 = inertia.apply(&y2);
+                let (half_l2, r2) = half_l(inertia, &vi, &t.iv[i], &y2, &iy2);
+                (y - y2, iy - iy2, Some((y2, iy2, half_l2, r2)))
+            }
+            None => (y, iy, None),
+        };
         let mut bv = bv_c
-            + (-cross_force(&y, &t.ivr[i])
-                + inertia.apply(&cross_motion(&y, &vri))
-                + cross_force(&vri, &iy))
-                * 0.5;
-        let mut bvr = bvr_c
-            + (inertia.apply(&cross_motion(&y, &vi))
-                - cross_force(&y, &t.iv[i])
-                - cross_force(&vi, &iy))
+            + (-cross_force(&yd, &t.ivr[i])
+                + inertia.apply(&cross_motion(&yd, &vri))
+                + cross_force(&vri, &iyd))
                 * 0.5;
         // a_i = X_i⁻¹ a_{i−1} + S a_r + v_r,i × S v_i.
         bvr += s.scaled_cross_force(v[i], &ba);
         gv[i] -= s.dot_of_cross_force(&vri, &ba);
         gq[i] -= s.dot_cross_motion(&ba, &api);
         // The second seed: the same steps on its own chains of ∂/∂a_i and ∂/∂v_r,i.
-        if let Some(sw) = second.as_mut() {
+        if let (Some(sw), Some((y2, iy2, half_l2, r2))) = (second.as_mut(), seed2) {
             let t2 = sw.t;
-            let y2 = sw.bf[i];
+            debug_assert!((t2.vr[i] - (vi - vri)).amax() <= 1e-12 * (1.0 + vi.amax()));
             if i > 0 {
                 gq[i] += s.dot_cross_force(&(y2 - s.times(sw.b[i])), &t2.f[i]);
             }
-            let iy2 = inertia.apply(&y2);
             let vr2 = t2.vr[i];
             let ba2 = ba2_c + iy2;
-            bv += (-cross_force(&y2, &t2.ivr[i])
-                + inertia.apply(&cross_motion(&y2, &vr2))
-                + cross_force(&vr2, &iy2))
-                * 0.5;
-            let mut bvr2 = bvr2_c
-                + (inertia.apply(&cross_motion(&y2, &vi))
-                    - cross_force(&y2, &t.iv[i])
-                    - cross_force(&vi, &iy2))
-                    * 0.5;
+            bv += half_l2 + r2;
+            let mut bvr2 = bvr2_c + half_l2;
             bvr2 += s.scaled_cross_force(v[i], &ba2);
             gv[i] -= s.dot_of_cross_force(&vr2, &ba2);
             gq[i] -= s.dot_cross_motion(&ba2, &t2.ap[i]);
@@ -443,9 +445,24 @@ fn rnea_vjp_kernel<A: Subspace<f64>>(
     }
 }
 
+/// `(½ L(z), v ×* I z)` of the reverse sweep: `L(z) = I (z × v) − z ×* I v − v ×* I z` is
+/// `2 ∂/∂w ⟨z, B(v) w⟩` (`iv = I v`, `iz = I z`).
+#[inline(always)]
+fn half_l(
+    inertia: &SpatialInertia<f64>,
+    v: &Vector6<f64>,
+    iv: &Vector6<f64>,
+    z: &Vector6<f64>,
+    iz: &Vector6<f64>,
+) -> (Vector6<f64>, Vector6<f64>) {
+    let r = cross_force(v, iz);
+    let l = inertia.apply(&cross_motion(z, v)) - cross_force(z, iv) - r;
+    (l * 0.5, r)
+}
+
 /// `∇_q ⟨B, J_b(q)⟩` from `J_b` itself: `∂J_j/∂q_k = J_j × J_k` for `k > j` (body Jacobian of a
 /// serial chain), into `gq` (added).
-#[inline]
+#[inline(always)]
 pub(crate) fn jacobian_vjp_add<J, B>(jb: &J, b: &B, n: usize, gq: &mut [f64])
 where
     J: std::ops::Index<(usize, usize), Output = f64>,

@@ -35,7 +35,7 @@ impl SpatialInertia<f64> {
 }
 
 impl<S: Real> SpatialInertia<S> {
-    #[inline]
+    #[inline(always)]
     pub(crate) fn apply(&self, t: &Vector6<S>) -> Vector6<S> {
         let v = t.fixed_rows::<3>(0).into_owned();
         let w = t.fixed_rows::<3>(3).into_owned();
@@ -80,12 +80,13 @@ impl<S: Real> SpatialInertia<S> {
     }
 }
 
+#[inline(always)]
 pub(crate) fn stack<S: Real>(a: &Vector3<S>, b: &Vector3<S>) -> Vector6<S> {
     Vector6::new(a[0], a[1], a[2], b[0], b[1], b[2])
 }
 
 /// Motion cross product `a × b` for `[v; ω]` twists: `[ω_a × v_b + v_a × ω_b; ω_a × ω_b]`.
-#[inline]
+#[inline(always)]
 pub(crate) fn cross_motion<S: Real>(a: &Vector6<S>, b: &Vector6<S>) -> Vector6<S> {
     let (va, wa) = (a.fixed_rows::<3>(0), a.fixed_rows::<3>(3));
     let (vb, wb) = (b.fixed_rows::<3>(0), b.fixed_rows::<3>(3));
@@ -94,7 +95,7 @@ pub(crate) fn cross_motion<S: Real>(a: &Vector6<S>, b: &Vector6<S>) -> Vector6<S
 
 /// Force cross product `a ×* f` for a twist `a = [v; ω]` and a wrench `f = [f; n]`:
 /// `[ω × f; ω × n + v × f]` (`a ×* = −(a ×)ᵀ`).
-#[inline]
+#[inline(always)]
 pub(crate) fn cross_force<S: Real>(a: &Vector6<S>, f: &Vector6<S>) -> Vector6<S> {
     let (v, w) = (a.fixed_rows::<3>(0), a.fixed_rows::<3>(3));
     let (lin, ang) = (f.fixed_rows::<3>(0), f.fixed_rows::<3>(3));
@@ -102,7 +103,7 @@ pub(crate) fn cross_force<S: Real>(a: &Vector6<S>, f: &Vector6<S>) -> Vector6<S>
 }
 
 /// A wrench expressed in the child frame, expressed in the parent: `X⁻ᵀ f = [R f; R n + p × R f]`.
-#[inline]
+#[inline(always)]
 pub(crate) fn force_to_parent<S: Real>(x: &Pose<S>, f: &Vector6<S>) -> Vector6<S> {
     let rf = x.r * f.fixed_rows::<3>(0);
     let rn = x.r * f.fixed_rows::<3>(3);
