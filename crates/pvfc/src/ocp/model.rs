@@ -123,7 +123,8 @@ impl<S: Real, const N: usize> Llt<S, N> {
             for k in 0..j {
                 d -= l[(j, k)] * l[(j, k)];
             }
-            if !(re(d) > 0.0) {
+            let pivot = re(d);
+            if pivot.is_nan() || pivot <= 0.0 {
                 return None;
             }
             let ljj = d.sqrt();
