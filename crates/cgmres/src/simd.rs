@@ -54,7 +54,9 @@ pub fn avx_in_use() -> bool {
 
 /// Runs `f` in the AVX build where [`crate::simd`] chooses it (else as it is): for evaluating a
 /// problem's own functions the way the sweeps do, e.g. to time one stage. `f` is compiled for
-/// AVX where the compiler inlines it here (a closure called once is).
+/// AVX only where the compiler inlines it here, which it may decline for a large closure: mark
+/// the closure `#[inline(always)]` (`run(#[inline(always)] || ...)`), and call only
+/// `#[inline(always)]` functions from it, or `f` runs as the portable build.
 #[inline]
 pub fn run<R>(f: impl FnOnce() -> R) -> R {
     #[cfg(target_arch = "x86_64")]

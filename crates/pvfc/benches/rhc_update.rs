@@ -245,6 +245,27 @@ fn bench_closed_loop(c: &mut Criterion) {
     g.finish();
 }
 
+/// `step_recorded`, then `stage_gradient_recorded` with that record: one stage of a residual
+/// sweep's model work. Inlined where it is called, so that it is compiled for the build the
+/// caller runs in.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn stage_once(
+    p: &VisualServoModel<pvfc::robot::Planar2, 2>,
+    x: &[f64],
+    u: &[f64],
+    dt: f64,
+    lam: &[f64],
+    xn: &mut [f64],
+    gx: &mut [f64],
+    gu: &mut [f64],
+    record: &mut <VisualServoModel<pvfc::robot::Planar2, 2> as OcpProblem>::StageRecord,
+) {
+    p.step_recorded(0.0, black_box(x), black_box(u), dt, xn, record);
+    black_box(p.stage_gradient_recorded(0.0, x, u, dt, black_box(lam), gx, gu, record));
+    black_box(&xn);
+}
+
 /// One stage of the paper OCP's model work as a residual sweep does it, `step_recorded` then
 /// `stage_gradient_recorded` with that record, at the converged solution's first stage.
 fn bench_stage(c: &mut Criterion) {
@@ -261,42 +282,22 @@ fn bench_stage(c: &mut Criterion) {
         <VisualServoModel<pvfc::robot::Planar2, 2> as OcpProblem>::StageRecord::default();
     let mut g = c.benchmark_group("rhc_stage");
     g.measurement_time(Duration::from_secs(3)).sample_size(30);
+    let (p, x, u, lam) = (&p, &x, &u, &lam);
     // The portable build, then the AVX build that the sweeps run where the CPU has AVX.
     cgmres::simd::force_portable(true);
     g.bench_function("paper_step_plus_stage_gradient", |b| {
-        b.iter(|| {
-            p.step_recorded(0.0, black_box(&x), black_box(&u), dt, &mut xn, &mut record);
-            black_box(p.stage_gradient_recorded(
-                0.0,
-                &x,
-                &u,
-                dt,
-                black_box(&lam),
-                &mut gx,
-                &mut gu,
-                &record,
-            ));
-            black_box(&xn);
-        })
+        b.iter(|| stage_once(p, x, u, dt, lam, &mut xn, &mut gx, &mut gu, &mut record))
     });
     cgmres::simd::force_portable(false);
     if cgmres::simd::avx_in_use() {
         g.bench_function("paper_step_plus_stage_gradient_avx", |b| {
             b.iter(|| {
-                cgmres::simd::run(|| {
-                    p.step_recorded(0.0, black_box(&x), black_box(&u), dt, &mut xn, &mut record);
-                    black_box(p.stage_gradient_recorded(
-                        0.0,
-                        &x,
-                        &u,
-                        dt,
-                        black_box(&lam),
-                        &mut gx,
-                        &mut gu,
-                        &record,
-                    ));
-                });
-                black_box(&xn);
+                // Inlined into `simd::run`'s AVX build (a closure that is not is compiled, and
+                // measured, as the portable build).
+                cgmres::simd::run(
+                    #[inline(always)]
+                    || stage_once(p, x, u, dt, lam, &mut xn, &mut gx, &mut gu, &mut record),
+                )
             })
         });
     }

@@ -94,6 +94,22 @@ impl<S: Real, const N: usize> Spd<S, N> {
         }
     }
 
+    /// [`Self::factor`] written into `self`, a stage record's (the Cholesky factor, 42 doubles,
+    /// is neither built on the stack nor copied: the copy was a `memcpy` per stage).
+    #[inline(always)]
+    fn factor_in_place(&mut self, m: &SMatrix<S, N, N>) -> bool {
+        match self {
+            Self::Cholesky(llt) if N > 2 => llt.refactor(m),
+            other => match Self::factor(*m) {
+                Some(f) => {
+                    *other = f;
+                    true
+                }
+                None => false,
+            },
+        }
+    }
+
     #[inline(always)]
     fn solve(&self, b: &SVector<S, N>) -> SVector<S, N> {
         match self {
@@ -116,8 +132,18 @@ impl<S: Real, const N: usize> Llt<S, N> {
     /// `None` unless every pivot is positive (`m` not positive definite, or NaN).
     #[inline(always)]
     fn factor(m: &SMatrix<S, N, N>) -> Option<Self> {
-        let mut l = SMatrix::<S, N, N>::zeros();
-        let mut inv_diag = SVector::<S, N>::zeros();
+        let mut f = Self {
+            l: SMatrix::zeros(),
+            inv_diag: SVector::zeros(),
+        };
+        f.refactor(m).then_some(f)
+    }
+
+    /// The factor of `m` in place of this one's (the upper part is never written, so it stays
+    /// zero); `false` unless every pivot is positive.
+    #[inline(always)]
+    fn refactor(&mut self, m: &SMatrix<S, N, N>) -> bool {
+        let (l, inv_diag) = (&mut self.l, &mut self.inv_diag);
         for j in 0..N {
             let mut d = m[(j, j)];
             for k in 0..j {
@@ -125,7 +151,7 @@ impl<S: Real, const N: usize> Llt<S, N> {
             }
             let pivot = re(d);
             if pivot.is_nan() || pivot <= 0.0 {
-                return None;
+                return false;
             }
             let ljj = d.sqrt();
             let inv = S::one() / ljj;
@@ -139,7 +165,7 @@ impl<S: Real, const N: usize> Llt<S, N> {
                 l[(i, j)] = s * inv;
             }
         }
-        Some(Self { l, inv_diag })
+        true
     }
 
     /// `M⁻¹ b`: `L y = b`, then `Lᵀ x = y`.
@@ -198,9 +224,25 @@ impl<S: Real, const N: usize> SquareLu<S, N> {
     /// `None` where a pivot is below 1e-12 of the largest entry (J_b singular). Needs N = 6.
     #[inline(always)]
     fn factor(jb: &SMatrix<S, 6, N>) -> Option<Self> {
+        let mut f = Self {
+            lu: SMatrix::zeros(),
+            perm: [0, 1, 2, 3, 4, 5],
+        };
+        f.refactor(jb).then_some(f)
+    }
+
+    /// The factors of `jb` in place of these (a stage record's: not built and copied); `false`
+    /// where a pivot is below 1e-12 of the largest entry.
+    #[inline(always)]
+    fn refactor(&mut self, jb: &SMatrix<S, 6, N>) -> bool {
         debug_assert_eq!(N, 6);
-        let mut lu = SMatrix::<S, N, N>::from_fn(|i, j| jb[(i, j)]);
-        let mut perm = [0u8, 1, 2, 3, 4, 5];
+        let (lu, perm) = (&mut self.lu, &mut self.perm);
+        for j in 0..N {
+            for i in 0..N {
+                lu[(i, j)] = jb[(i, j)];
+            }
+        }
+        *perm = [0u8, 1, 2, 3, 4, 5];
         let scale = max_abs(jb.as_slice());
         for k in 0..N {
             let mut p = k;
@@ -211,7 +253,7 @@ impl<S: Real, const N: usize> SquareLu<S, N> {
             }
             let pivot = re(lu[(p, k)]).abs();
             if pivot.is_nan() || pivot <= 1e-12 * scale {
-                return None;
+                return false;
             }
             if p != k {
                 lu.swap_rows(p, k);
@@ -227,7 +269,7 @@ impl<S: Real, const N: usize> SquareLu<S, N> {
                 }
             }
         }
-        Some(Self { lu, perm })
+        true
     }
 
     /// `J_b⁻¹ a`.
@@ -307,6 +349,22 @@ impl<S: Real, const N: usize> Pinv<S, N> {
             });
             let y = SVector::<S, N>::from_fn(|i, _| if i < 6 { y6[i] } else { S::zero() });
             Some((jb.transpose() * y6, Self::Right { l, y }))
+        }
+    }
+}
+
+impl<S: Real, const N: usize> Pinv<S, N> {
+    /// [`Self::apply`] with the factors written into `self` (a stage record's; for N = 6 the
+    /// LU factors are not built and copied).
+    #[inline(always)]
+    fn apply_in_place(&mut self, jb: &SMatrix<S, 6, N>, a: &Vector6<S>) -> Option<SVector<S, N>> {
+        match self {
+            Self::Square(lu) if N == 6 => lu.refactor(jb).then(|| lu.solve(a)),
+            other => {
+                let (d, pinv) = Self::apply(jb, a)?;
+                *other = pinv;
+                Some(d)
+            }
         }
     }
 }
@@ -707,18 +765,16 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         let kin = &arm.kin;
         f.jb = self.arm.hand_jacobian(kin);
         f.mass = self.arm.inertia(kin);
-        let Some(m) = Spd::factor(f.mass) else {
+        if !f.m.factor_in_place(&f.mass) {
             return false;
-        };
-        f.m = m;
+        }
         // q̇ = ξ + J_b† Ad(g_d) u_c.
         let g_d: Pose<S> = self.g_d.lift();
         f.a = self.ad_gd(&g_d, &f.u.u_c);
-        let Some((d, pinv)) = Pinv::apply(&f.jb, &f.a) else {
+        let Some(d) = f.pinv.apply_in_place(&f.jb, &f.a) else {
             return false;
         };
         f.d = d;
-        f.pinv = pinv;
         f.dq = f.x.xi + f.d;
         // ξ̇ = M⁻¹(−C(q, q̇)ξ + J_bᵀ Ad(g_d⁻¹)ᵀ e_c + u_ξ).
         let er = quat::rotation_error(&f.x.quat_ec);
@@ -1345,8 +1401,8 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
 
 #[cfg(test)]
 mod tests {
-    use super::{max_abs, Llt, Spd};
-    use nalgebra::{SMatrix, SVector};
+    use super::{max_abs, Llt, Pinv, Spd};
+    use nalgebra::{SMatrix, SVector, Vector6};
 
     /// The written-out Cholesky factor solves as nalgebra's does (to round-off), and refuses
     /// what nalgebra refuses: an indefinite matrix, a singular one, a NaN.
@@ -1376,6 +1432,41 @@ mod tests {
         let mut nan = m;
         nan[(2, 2)] = f64::NAN;
         assert!(Llt::factor(&nan).is_none());
+    }
+
+    /// The factorisations written in place of earlier ones (a stage record's, reused across
+    /// sweeps) are those built afresh, bit for bit: after another matrix, after a refused one,
+    /// and for the LU of `J_b` after a factorisation that swapped other rows.
+    #[test]
+    fn factorisations_in_place_are_the_fresh_ones() {
+        let a = SMatrix::<f64, 6, 6>::from_fn(|i, j| ((i * 7 + j * 3) % 11) as f64 / 5.0 - 1.0);
+        let m = a * a.transpose() + SMatrix::identity() * 0.1;
+        let m2 = a.transpose() * a + SMatrix::identity() * 0.3;
+        let b = SVector::<f64, 6>::from_fn(|i, _| 1.0 - 0.3 * i as f64);
+        let mut spd = Spd::factor(m2).expect("positive definite");
+        let mut indefinite = m;
+        indefinite[(4, 4)] = -2.0;
+        assert!(!spd.factor_in_place(&indefinite));
+        assert!(spd.factor_in_place(&m));
+        assert_eq!(spd.solve(&b), Spd::factor(m).unwrap().solve(&b));
+        // From the placeholder's variant (the first stage's first step).
+        let mut spd = Spd::Inverse(SMatrix::zeros());
+        assert!(spd.factor_in_place(&m2));
+        assert_eq!(spd.solve(&b), Spd::factor(m2).unwrap().solve(&b));
+
+        let jb = SMatrix::<f64, 6, 6>::from_fn(|i, j| {
+            ((i * 5 + j * 2) % 7) as f64 - 3.0 + if i == j { 0.1 } else { 0.0 }
+        });
+        let jb2 = a + SMatrix::identity() * 2.0;
+        let r = Vector6::from_fn(|i, _| 0.2 * i as f64 - 0.5);
+        let (fresh, _) = Pinv::apply(&jb, &r).expect("regular");
+        let mut pinv = Pinv::apply(&jb2, &r).expect("regular").1;
+        assert_eq!(pinv.apply_in_place(&jb, &r), Some(fresh));
+        let singular = SMatrix::<f64, 6, 6>::from_fn(|i, j| (i + 1) as f64 * (j + 1) as f64);
+        assert_eq!(pinv.apply_in_place(&singular, &r), None);
+        assert_eq!(pinv.apply_in_place(&jb, &r), Some(fresh));
+        let mut pinv = Pinv::Left(Spd::Inverse(SMatrix::zeros()));
+        assert_eq!(pinv.apply_in_place(&jb, &r), Some(fresh));
     }
 
     /// `max_abs` is the largest magnitude, NaN entries skipped as `f64::max` skips them.
