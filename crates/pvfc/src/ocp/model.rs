@@ -351,9 +351,7 @@ impl<S: Real, const N: usize> Pinv<S, N> {
             Some((jb.transpose() * y6, Self::Right { l, y }))
         }
     }
-}
 
-impl<S: Real, const N: usize> Pinv<S, N> {
     /// [`Self::apply`] with the factors written into `self` (a stage record's; for N = 6 the
     /// LU factors are not built and copied).
     #[inline(always)]
@@ -473,6 +471,9 @@ impl<A: FixedArm<N>, S: Real, const N: usize> Forward<A, S, N> {
         }
     }
 }
+
+/// The predicted torque of the limits at a stage and the tape of its `C(q, q̇) d` pass.
+type PredictedTorque<A, S, const N: usize> = (SVector<S, N>, <A as FixedArm<N>>::Tape<S>);
 
 /// What the forward sweep keeps of one stage for the backward sweep
 /// ([`OcpProblem::StageRecord`]): the prediction model's forward quantities and, with torque
@@ -637,23 +638,6 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         (Self::torque_from(f, lim, m_c), tape)
     }
 
-    /// [`Self::predicted_torque`] with the tape written into `tape`.
-    #[inline(always)]
-    fn predicted_torque_into(
-        &self,
-        f: &Forward<A, f64, N>,
-        arm: &ArmPass<A, f64, N>,
-        x: &[f64],
-        lim: &OcpLimits,
-        tape: &mut A::Tape<f64>,
-    ) -> SVector<f64, N> {
-        let a_d = (f.d - Self::previous_reference(x)) * (1.0 / lim.step);
-        let m_c = self
-            .arm
-            .torque_pass_into(&arm.kin, &arm.tape, &f.mass, &f.dq, &f.d, &a_d, tape);
-        Self::torque_from(f, lim, m_c)
-    }
-
     /// `τ = J_bᵀβ + u_ξ + m_c + g` with `m_c = M a_d + C(q, q̇) d`.
     #[inline(always)]
     fn torque_from<S: Real>(
@@ -745,12 +729,15 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         arm: &mut ArmPass<A, S, N>,
     ) -> Option<Forward<A, S, N>> {
         let mut f = Forward::placeholder();
-        self.forward_into(x, u, arm, &mut f).then_some(f)
+        self.forward_into(x, u, arm, &mut f, None).then_some(f)
     }
 
     /// [`Self::forward`] written field by field into `f` (a stage record's): built by value and
     /// moved, its ≈ 80 doubles went through the stack (measured: ≈ 10 % of the paper OCP's
-    /// stage). `false` where `J_bᵀJ_b` or `M` is singular (`f` then partly written).
+    /// stage). With `torque`, also the predicted torque of the limits and its tape
+    /// ([`Self::predicted_torque`]), its pass run with the `C(q, q̇)ξ` pass
+    /// ([`FixedArm::coriolis_torque_pass_into`]). `false` where `J_bᵀJ_b` or `M` is singular
+    /// (`f` then partly written).
     #[inline(always)]
     fn forward_into<S: Real>(
         &self,
@@ -758,6 +745,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         u: &[S],
         arm: &mut ArmPass<A, S, N>,
         f: &mut Forward<A, S, N>,
+        torque: Option<(&OcpLimits, &mut PredictedTorque<A, S, N>)>,
     ) -> bool {
         f.x = State::<S, N>::read(x);
         f.u = Input::<S, N>::read(u);
@@ -781,13 +769,33 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
         let p_ec = &f.x.p_ec;
         let e_c = Vector6::new(p_ec[0], p_ec[1], p_ec[2], er[0], er[1], er[2]);
         f.beta_ec = self.ad_gd_inv_t(&g_d, &e_c);
-        let c_xi = self
-            .arm
-            .coriolis_pass_into(&arm.kin, &f.dq, &f.x.xi, &mut arm.tape);
+        let (c_xi, torque) = match torque {
+            Some((lim, (tau, tape))) => {
+                let a_d = (f.d - Self::previous_reference(x)) * c::<S>(1.0 / lim.step);
+                let (c_xi, m_c) = self.arm.coriolis_torque_pass_into(
+                    &arm.kin,
+                    &f.mass,
+                    &f.dq,
+                    &f.x.xi,
+                    (&f.d, &a_d),
+                    &mut arm.tape,
+                    tape,
+                );
+                (c_xi, Some((lim, tau, m_c)))
+            }
+            None => (
+                self.arm
+                    .coriolis_pass_into(&arm.kin, &f.dq, &f.x.xi, &mut arm.tape),
+                None,
+            ),
+        };
         f.dxi =
             f.m.solve(&(-c_xi + f.jb.transpose() * f.beta_ec + f.u.u_xi));
         // w = Ad(g_d⁻¹) J_b q̇.
         f.w = self.ad_gd_inv(&g_d, &(f.jb * f.dq));
+        if let Some((lim, tau, m_c)) = torque {
+            *tau = Self::torque_from(f, lim, m_c);
+        }
         true
     }
 
@@ -1012,19 +1020,21 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
         // The arm's pass in the record's storage once it has some (no tape built and moved).
         let arm = record.arm.get_or_insert_with(|| ArmPass::new(&self.arm));
         let f = record.forward.get_or_insert_with(Forward::placeholder);
-        record.has_forward = self.forward_into(x, u, arm, f);
+        // With torque limits, the predicted torque in the record's storage too.
+        let lim = self.limits.as_ref().filter(|l| l.has_torque);
+        let torque = lim.map(|lim| {
+            let t = record
+                .torque
+                .get_or_insert_with(|| (SVector::zeros(), self.arm.pass_storage().1));
+            (lim, t)
+        });
+        record.has_forward = self.forward_into(x, u, arm, f, torque);
         record.has_torque = false;
         if !record.has_forward {
             return write_nan(xn);
         }
         record.pose_exps = self.step_from(f, x, dt, xn);
-        if let Some(lim) = self.limits.as_ref().filter(|l| l.has_torque) {
-            match &mut record.torque {
-                Some((tau, tape)) => *tau = self.predicted_torque_into(f, arm, x, lim, tape),
-                None => record.torque = Some(self.predicted_torque(f, arm, x, lim)),
-            }
-            record.has_torque = true;
-        }
+        record.has_torque = lim.is_some();
     }
 
     #[inline(always)]

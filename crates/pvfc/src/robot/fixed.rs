@@ -91,6 +91,25 @@ pub trait FixedArm<const N: usize>: Clone + Send + Sync + std::fmt::Debug {
         tau
     }
 
+    /// [`FixedArm::coriolis_pass_into`] and, on its tape, [`FixedArm::torque_pass_into`] with
+    /// `w₂ = v − w`: `(C(q, v) w, M a₂ + C(q, v) w₂)`, their tapes written into `tape` and
+    /// `torque_tape`. An arm may run both in one pass over its bodies.
+    #[allow(clippy::too_many_arguments)]
+    fn coriolis_torque_pass_into<S: Real>(
+        &self,
+        k: &Self::Kinematics<S>,
+        mass: &SMatrix<S, N, N>,
+        v: &SVector<S, N>,
+        w: &SVector<S, N>,
+        (w2, a2): (&SVector<S, N>, &SVector<S, N>),
+        tape: &mut Self::Tape<S>,
+        torque_tape: &mut Self::Tape<S>,
+    ) -> (SVector<S, N>, SVector<S, N>) {
+        let c_w = self.coriolis_pass_into(k, v, w, tape);
+        let m_c = self.torque_pass_into(k, tape, mass, v, w2, a2, torque_tape);
+        (c_w, m_c)
+    }
+
     /// The gradient `(∂σ/∂q, ∂σ/∂v, ∂σ/∂w)` of `σ = bᵀ (M(q) a + C(q, v) w)` at the point of a
     /// [`FixedArm::coriolis_pass`] pass with this `v`, `w` (its `tape`).
     #[allow(clippy::type_complexity)]

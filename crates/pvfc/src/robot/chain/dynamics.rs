@@ -6,8 +6,12 @@
 //! and [`Manipulator`]) and the stack arrays of [`FixedChain`](super::FixedChain) (the
 //! receding-horizon model's hot path). Kernels never allocate.
 
+use super::pair::{
+    adjoint_inv_apply2, cross_force2, cross_motion2, force_to_parent2, half_l2, V6x2, F2,
+};
 use super::spatial::{
     cross_force, cross_motion, force_to_parent, stack, RevoluteZ, SpatialInertia, Subspace,
+    Subspace2,
 };
 use super::SerialChain;
 use crate::error::Error;
@@ -86,7 +90,7 @@ pub(crate) fn crba_into<S: Real, M: IndexMut<(usize, usize), Output = S>>(
 
 /// [`crba_into`] with the subspaces `axis(i)`.
 #[inline(always)]
-fn crba_kernel<S: Real, M: IndexMut<(usize, usize), Output = S>, A: Subspace<S>>(
+fn crba_kernel<S: Real, M: IndexMut<(usize, usize), Output = S>, A: Subspace2<S>>(
     chain: &SerialChain,
     x: &[Pose<S>],
     ic: &mut [SpatialInertia<S>],
@@ -103,16 +107,37 @@ fn crba_kernel<S: Real, M: IndexMut<(usize, usize), Output = S>, A: Subspace<S>>
         let moved = ic[i].expressed_in_parent(&x[i]);
         ic[i - 1].add(&moved);
     }
-    for i in 0..n {
+    // Columns i and i − 1 side by side ([`super::pair`]): after column i's first step they
+    // move through the same transforms.
+    let diagonal = |i: usize| {
         let s_i = axis(i);
-        let mut f = s_i.inertia_times(&ic[i]);
-        m[(i, i)] = s_i.dot(&f) + c::<S>(l.bodies[i].armature);
-        for j in (0..i).rev() {
-            f = force_to_parent(&x[j + 1], &f);
-            let mij = axis(j).dot(&f);
-            m[(i, j)] = mij;
-            m[(j, i)] = mij;
+        let f = s_i.inertia_times(&ic[i]);
+        (f, s_i.dot(&f) + c::<S>(l.bodies[i].armature))
+    };
+    let mut i = n;
+    while i >= 2 {
+        i -= 2;
+        let (upper, lower) = (i + 1, i);
+        let (f_upper, m_upper) = diagonal(upper);
+        let (f_lower, m_lower) = diagonal(lower);
+        m[(upper, upper)] = m_upper;
+        m[(lower, lower)] = m_lower;
+        let f_upper = force_to_parent(&x[upper], &f_upper);
+        let m_ul = axis(lower).dot(&f_upper);
+        m[(upper, lower)] = m_ul;
+        m[(lower, upper)] = m_ul;
+        let mut f = V6x2::new(&f_upper, &f_lower);
+        for j in (0..lower).rev() {
+            f = force_to_parent2(&x[j + 1], &f);
+            let [m_u, m_l] = axis(j).dot2(&f).0;
+            m[(upper, j)] = m_u;
+            m[(j, upper)] = m_u;
+            m[(lower, j)] = m_l;
+            m[(j, lower)] = m_l;
         }
+    }
+    if i == 1 {
+        m[(0, 0)] = diagonal(0).1;
     }
 }
 
@@ -184,7 +209,7 @@ pub(crate) fn passivity_rnea_into<S: Real>(
 /// [`passivity_rnea_into`] with the subspaces `axis(i)`.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn passivity_rnea_kernel<S: Real, A: Subspace<S>>(
+fn passivity_rnea_kernel<S: Real, A: Subspace2<S>>(
     chain: &SerialChain,
     x: &[Pose<S>],
     v: &[S],
@@ -208,43 +233,44 @@ fn passivity_rnea_kernel<S: Real, A: Subspace<S>>(
     for i in 0..n {
         let s = axis(i);
         let inertia = l.spatial[i].lift::<S>();
-        let (vi, vri, iv, ivr) = if let Some(g) = given_v {
-            (g.v[i], g.v[i] - g.vr[i], g.iv[i], g.iv[i] - g.ivr[i])
-        } else {
-            let sv = s.times(v[i]);
-            let vrp = if i == 0 { z } else { t.vr[i - 1] };
-            let vi = if i == 0 {
-                sv
-            } else {
-                adjoint_inv_apply(&x[i], &t.v[i - 1]) + sv
-            };
-            let vri = adjoint_inv_apply(&x[i], &vrp) + s.times(v_r[i]);
-            (vi, vri, inertia.apply(&vi), inertia.apply(&vri))
-        };
         let ap = if i == 0 && !gravity {
             z
         } else {
             adjoint_inv_apply(&x[i], &a_prev)
         };
+        let (vi, vri) = match given_v {
+            Some(g) => (g.v[i], g.v[i] - g.vr[i]),
+            None if i == 0 => (
+                s.times(v[0]),
+                adjoint_inv_apply(&x[0], &z) + s.times(v_r[0]),
+            ),
+            // v_i and v_r,i side by side ([`super::pair`]).
+            None => (adjoint_inv_apply2(&x[i], &V6x2::new(&t.v[i - 1], &t.vr[i - 1]))
+                + s.times2(F2([v[i], v_r[i]])))
+            .lanes(),
+        };
         // a_i = X⁻¹ a_{i−1} + S a_r + v_r,i × S v_i  (= J_i a_r + J̇_i v_r).
         let ai = ap + s.times(a_r[i]) + s.cross_motion_by(&vri, v[i]);
         // f = I a + B(v) v_r, B(v) w = ½ (v ×* I w + w ×* I v + I (v × w)).
-        let b = if let Some(g) = given_v {
-            cross_force(&vi, &iv) - g.b[i]
+        let (b, ia) = if let Some(g) = given_v {
+            (cross_force(&vi, &g.iv[i]) - g.b[i], inertia.apply(&ai))
         } else {
-            (cross_force(&vi, &ivr)
-                + cross_force(&vri, &iv)
-                + inertia.apply(&cross_motion(&vi, &vri)))
-                * half
-        };
-        t.f[i] = inertia.apply(&ai) + b;
-        t.b[i] = b;
-        if given_v.is_none() {
+            let (iv, ivr) = inertia.apply2(&V6x2::new(&vi, &vri)).lanes();
+            let (c1, c2) = cross_force2(&V6x2::new(&vi, &vri), &V6x2::new(&ivr, &iv)).lanes();
+            let (icm, ia) = inertia
+                .apply2(&V6x2::new(&cross_motion(&vi, &vri), &ai))
+                .lanes();
             t.v[i] = vi;
             t.iv[i] = iv;
+            t.ivr[i] = ivr;
+            ((c1 + c2 + icm) * half, ia)
+        };
+        if let Some(g) = given_v {
+            t.ivr[i] = g.iv[i] - g.ivr[i];
         }
+        t.f[i] = ia + b;
+        t.b[i] = b;
         t.vr[i] = vri;
-        t.ivr[i] = ivr;
         t.ap[i] = ap;
         a_prev = ai;
     }
@@ -257,16 +283,106 @@ fn passivity_rnea_kernel<S: Real, A: Subspace<S>>(
     }
 }
 
-/// A second reverse sweep fused into [`rnea_vjp_into`]: `σ₂ = b₂ᵀ τ` at another pass with the
-/// same `q` and `v` and with `v_r₂ = v − v_r` (the torque pass of [`SameV`]; its tape `t`,
-/// whose `v`, `iv` are not read: the first tape's are), its
-/// `∂σ₂/∂v_r` into `gvr`; `∂σ₂/∂q` and `∂σ₂/∂v` are added to the first sweep's. The chain of
-/// `∂/∂v_i`, linear in the seeds and the same in both passes, runs once for their sum. `bf` is
-/// scratch.
+/// The Coriolis pass `τ₁ = C(q, v) v_r` and the torque pass on its body velocities,
+/// `τ₂ = M(q) a₂ + C(q, v) v_r₂` with `v_r₂ = v − v_r` ([`SameV`]), both gravity-free, in one
+/// pass over the bodies: the values and tapes of [`passivity_rnea_into`] at `(v, v_r, 0)` and
+/// then at `(v, v_r₂, a₂)` with `given_v` the first tape (whose `v`, `iv` the second tape does
+/// not hold), bitwise. The chains of `X_i⁻¹ a_{i−1}` and of the transmitted wrenches run side by
+/// side ([`super::pair`]).
+#[inline(always)]
+pub(crate) fn coriolis_torque_rnea_into<S: Real>(
+    chain: &SerialChain,
+    x: &[Pose<S>],
+    (v, v_r, a2): (&[S], &[S], &[S]),
+    (t1, t2): (&mut RneaTape<'_, S>, &mut RneaTape<'_, S>),
+    (tau1, tau2): (&mut [S], &mut [S]),
+) {
+    let l = chain.links(x.len());
+    if chain.revolute_z() {
+        coriolis_torque_rnea_kernel(chain, x, (v, v_r, a2), (t1, t2), (tau1, tau2), |_| {
+            RevoluteZ
+        });
+    } else {
+        coriolis_torque_rnea_kernel(chain, x, (v, v_r, a2), (t1, t2), (tau1, tau2), |i| {
+            l.subspaces[i].map(c::<S>)
+        });
+    }
+}
+
+/// [`coriolis_torque_rnea_into`] with the subspaces `axis(i)`.
+#[inline(always)]
+fn coriolis_torque_rnea_kernel<S: Real, A: Subspace2<S>>(
+    chain: &SerialChain,
+    x: &[Pose<S>],
+    (v, v_r, a2): (&[S], &[S], &[S]),
+    (t1, t2): (&mut RneaTape<'_, S>, &mut RneaTape<'_, S>),
+    (tau1, tau2): (&mut [S], &mut [S]),
+    axis: impl Fn(usize) -> A,
+) {
+    let n = x.len();
+    let l = chain.links(n);
+    let z = Vector6::<S>::zeros();
+    let (zero, half) = (S::zero(), c::<S>(0.5));
+    let (mut a1_prev, mut a2_prev) = (z, z);
+    for i in 0..n {
+        let s = axis(i);
+        let inertia = l.spatial[i].lift::<S>();
+        let (vi, vri, ap1, ap2) = if i == 0 {
+            (
+                s.times(v[0]),
+                adjoint_inv_apply(&x[0], &z) + s.times(v_r[0]),
+                z,
+                z,
+            )
+        } else {
+            let (vi, vri) = (adjoint_inv_apply2(&x[i], &V6x2::new(&t1.v[i - 1], &t1.vr[i - 1]))
+                + s.times2(F2([v[i], v_r[i]])))
+            .lanes();
+            let (ap1, ap2) = adjoint_inv_apply2(&x[i], &V6x2::new(&a1_prev, &a2_prev)).lanes();
+            (vi, vri, ap1, ap2)
+        };
+        let (iv, ivr) = inertia.apply2(&V6x2::new(&vi, &vri)).lanes();
+        // The first pass (a_r = 0).
+        let ai1 = ap1 + s.times(zero) + s.cross_motion_by(&vri, v[i]);
+        let (c1, c2) = cross_force2(&V6x2::new(&vi, &vri), &V6x2::new(&ivr, &iv)).lanes();
+        let b1 = (c1 + c2 + inertia.apply(&cross_motion(&vi, &vri))) * half;
+        // The second, on the first's v_i: v_r₂,i = v_i − v_r,i.
+        let (vri2, ivr2) = (vi - vri, iv - ivr);
+        let ai2 = ap2 + s.times(a2[i]) + s.cross_motion_by(&vri2, v[i]);
+        let b2 = cross_force(&vi, &iv) - b1;
+        let (ia1, ia2) = inertia.apply2(&V6x2::new(&ai1, &ai2)).lanes();
+        t1.f[i] = ia1 + b1;
+        t1.b[i] = b1;
+        t1.v[i] = vi;
+        t1.iv[i] = iv;
+        t1.vr[i] = vri;
+        t1.ivr[i] = ivr;
+        t1.ap[i] = ap1;
+        t2.f[i] = ia2 + b2;
+        t2.b[i] = b2;
+        t2.vr[i] = vri2;
+        t2.ivr[i] = ivr2;
+        t2.ap[i] = ap2;
+        (a1_prev, a2_prev) = (ai1, ai2);
+    }
+    for i in (0..n).rev() {
+        let armature = c::<S>(l.bodies[i].armature);
+        tau1[i] = axis(i).dot(&t1.f[i]) + zero * armature;
+        tau2[i] = axis(i).dot(&t2.f[i]) + a2[i] * armature;
+        if i > 0 {
+            let (fp1, fp2) = force_to_parent2(&x[i], &V6x2::new(&t1.f[i], &t2.f[i])).lanes();
+            t1.f[i - 1] += fp1;
+            t2.f[i - 1] += fp2;
+        }
+    }
+}
+
+/// The second seed of [`rnea_vjp2_into`]: `σ₂ = b₂ᵀ τ` at another pass with the same `q` and
+/// `v` and with `v_r₂ = v − v_r` (the torque pass of [`SameV`]; its tape `t`, whose `v`, `iv`
+/// are not read: the first tape's are); its `∂σ₂/∂v_r` goes into `gvr`.
 pub(crate) struct SecondSweep<'s, 't> {
     pub t: &'s RneaTapeRef<'t>,
     pub b: &'s [f64],
-    pub bf: &'s mut [Vector6<f64>],
     pub gvr: &'s mut [f64],
 }
 
@@ -274,8 +390,7 @@ pub(crate) struct SecondSweep<'s, 't> {
 /// tape): `(∂σ/∂q, ∂σ/∂v, ∂σ/∂v_r)` of `σ = bᵀ τ(q, v, v_r, a_r)` into `gq`, `gv`, `gvr`;
 /// `bf`, `dap` are scratch. With `ar`, the tape `t` is that of the same pass with `a_r = 0`
 /// and the sweep is at `a_r = ar`: its `X_i⁻¹ a_{i−1}` and `F_i` follow by linearity,
-/// `Δa_i = X_i⁻¹ Δa_{i−1} + S_i a_r,i`, `ΔF_i = I_i Δa_i + X_{i+1}⁻ᵀ ΔF_{i+1}`. With `second`,
-/// a second seed's sweep runs in the same pass ([`SecondSweep`]).
+/// `Δa_i = X_i⁻¹ Δa_{i−1} + S_i a_r,i`, `ΔF_i = I_i Δa_i + X_{i+1}⁻ᵀ ΔF_{i+1}`.
 ///
 /// `b_F_i = X_i⁻¹ b_F_{i−1} + S_i b_i` (`= J_i b`); each use of `X_i⁻¹` contributes
 /// `∂(X_i⁻¹ m)/∂q_i = −S_i × X_i⁻¹ m` and each `X_i⁻ᵀ F`, `X_i⁻ᵀ (S_i ×* F)`.
@@ -293,15 +408,12 @@ pub(crate) fn rnea_vjp_into(
     gq: &mut [f64],
     gv: &mut [f64],
     gvr: &mut [f64],
-    second: Option<SecondSweep<'_, '_>>,
 ) {
     let l = chain.links(x.len());
     if chain.revolute_z() {
-        rnea_vjp_kernel(chain, x, t, ar, v, b, bf, dap, gq, gv, gvr, second, |_| {
-            RevoluteZ
-        });
+        rnea_vjp_kernel(chain, x, t, ar, v, b, bf, dap, gq, gv, gvr, |_| RevoluteZ);
     } else {
-        rnea_vjp_kernel(chain, x, t, ar, v, b, bf, dap, gq, gv, gvr, second, |i| {
+        rnea_vjp_kernel(chain, x, t, ar, v, b, bf, dap, gq, gv, gvr, |i| {
             l.subspaces[i]
         });
     }
@@ -322,142 +434,245 @@ fn rnea_vjp_kernel<A: Subspace<f64>>(
     gq: &mut [f64],
     gv: &mut [f64],
     gvr: &mut [f64],
-    mut second: Option<SecondSweep<'_, '_>>,
     axis: impl Fn(usize) -> A,
 ) {
     let n = x.len();
     let l = chain.links(n);
     let z = Vector6::zeros();
-    // Δa_i, carried forward.
+    // Δa_i, carried forward; J_i b and Δa_i side by side ([`super::pair`]).
     let mut da = z;
     for i in 0..n {
         let s = axis(i);
         let own = s.times(b[i]);
-        bf[i] = if i == 0 {
-            own
-        } else {
-            adjoint_inv_apply(&x[i], &bf[i - 1]) + own
-        };
-        if let Some(sw) = second.as_mut() {
-            let own = s.times(sw.b[i]);
-            sw.bf[i] = if i == 0 {
-                own
-            } else {
-                adjoint_inv_apply(&x[i], &sw.bf[i - 1]) + own
-            };
+        if i == 0 {
+            bf[0] = own;
+            if let Some(ar) = ar {
+                dap[0] = z;
+                da = s.times(ar[0]) + z;
+            }
+            continue;
         }
-        if let Some(ar) = ar {
-            let moved = if i == 0 {
-                z
-            } else {
-                adjoint_inv_apply(&x[i], &da)
-            };
-            dap[i] = moved;
-            da = s.times(ar[i]) + moved;
+        match ar {
+            Some(ar) => {
+                let (y, moved) = adjoint_inv_apply2(&x[i], &V6x2::new(&bf[i - 1], &da)).lanes();
+                bf[i] = y + own;
+                dap[i] = moved;
+                da = s.times(ar[i]) + moved;
+            }
+            None => bf[i] = adjoint_inv_apply(&x[i], &bf[i - 1]) + own,
         }
     }
     gq.iter_mut().for_each(|g| *g = 0.0);
     gv.iter_mut().for_each(|g| *g = 0.0);
     gvr.iter_mut().for_each(|g| *g = 0.0);
-    if let Some(sw) = second.as_mut() {
-        sw.gvr.iter_mut().for_each(|g| *g = 0.0);
-    }
-    let (mut ba_c, mut bv_c, mut bvr_c) = (z, z, z);
-    let (mut ba2_c, mut bvr2_c) = (z, z);
-    // ΔF_i, carried backward.
-    let mut df = z;
+    // The chains of ∂/∂a_i and ∂/∂v_r,i side by side, and those of ∂/∂v_i and ΔF_i (carried
+    // backward, moved to the parent with ∂/∂v_i at the end of each body).
+    let mut ba_bvr_c = V6x2::zeros();
+    let (mut bv_c, mut df) = (z, z);
     for i in (0..n).rev() {
         let s = axis(i);
         let inertia = &l.spatial[i];
-        // F_i and X_i⁻¹ a_{i−1} of the pass at a_r = ar.
-        let (fi, api) = match ar {
-            Some(ar) => {
-                if i + 1 < n {
-                    df = force_to_parent(&x[i + 1], &df);
-                }
-                df += inertia.apply(&(s.times(ar[i]) + dap[i]));
-                (t.f[i] + df, t.ap[i] + dap[i])
-            }
-            None => (t.f[i], t.ap[i]),
-        };
         let y = bf[i];
+        // F_i and X_i⁻¹ a_{i−1} of the pass at a_r = ar.
+        let (iy, fi, api) = match ar {
+            Some(ar) => {
+                let (iy, ida) = inertia
+                    .apply2(&V6x2::new(&y, &(s.times(ar[i]) + dap[i])))
+                    .lanes();
+                df += ida;
+                (iy, t.f[i] + df, t.ap[i] + dap[i])
+            }
+            None => (inertia.apply(&y), t.f[i], t.ap[i]),
+        };
         // F_{i−1} += X_i⁻ᵀ F_i.
         if i > 0 {
             gq[i] += s.dot_cross_force(&(y - s.times(b[i])), &fi);
         }
-        let iy = inertia.apply(&y);
         let (vi, vri) = (t.v[i], t.vr[i]);
         // f_i = I a_i + B(v_i) v_r,i (I v_i, I v_r,i from the tape): B's adjoints are
         // ∂/∂v_i ⟨z, B(v_i) v_r⟩ = ½ K(z; v_r), K(z; w) = −z ×* I w + I (z × w) + w ×* I z,
-        // and ∂/∂v_r = ½ L(z), L(z) = I (z × v_i) − z ×* I v_i − v_i ×* I z.
-        let ba = ba_c + iy;
-        let mut bvr = bvr_c + half_l(inertia, &vi, &t.iv[i], &y, &iy).0;
-        // The second seed (its pass at v_r₂ = v − v_r, so K(z; v_r₂) = L(z) + 2 v_i ×* I z
-        // − K(z; v_r)): its ∂/∂v_i joins the first's as ½ K(y − y₂; v_r) + ½ L(y₂) + v_i ×* I y₂.
-        let (yd, iyd, seed2) = match second.as_ref() {
-            Some(sw) => {
-                let y2 = sw.bf[i];
-                let iy2 = inertia.apply(&y2);
-                let (half_l2, r2) = half_l(inertia, &vi, &t.iv[i], &y2, &iy2);
-                (y - y2, iy - iy2, Some((y2, iy2, half_l2, r2)))
-            }
-            None => (y, iy, None),
-        };
-        let mut bv = bv_c
-            + (-cross_force(&yd, &t.ivr[i])
-                + inertia.apply(&cross_motion(&yd, &vri))
-                + cross_force(&vri, &iyd))
-                * 0.5;
+        // and ∂/∂v_r = ½ L(z), L(z) = I (z × v_i) − z ×* I v_i − v_i ×* I z; the products of
+        // both at v_i and at v_r,i side by side.
+        let vs = V6x2::new(&vi, &vri);
+        let (i_yv, i_yvr) = inertia
+            .apply2(&cross_motion2(&V6x2::splat(&y), &vs))
+            .lanes();
+        let (r, vr_iy) = cross_force2(&vs, &V6x2::splat(&iy)).lanes();
+        let (y_iv, y_ivr) = cross_force2(&V6x2::splat(&y), &V6x2::new(&t.iv[i], &t.ivr[i])).lanes();
+        let ba = ba_bvr_c.lane(0) + iy;
+        let mut bvr = ba_bvr_c.lane(1) + (i_yv - y_iv - r) * 0.5;
+        let bv = bv_c + (-y_ivr + i_yvr + vr_iy) * 0.5;
         // a_i = X_i⁻¹ a_{i−1} + S a_r + v_r,i × S v_i.
         bvr += s.scaled_cross_force(v[i], &ba);
         gv[i] -= s.dot_of_cross_force(&vri, &ba);
         gq[i] -= s.dot_cross_motion(&ba, &api);
-        // The second seed: the same steps on its own chains of ∂/∂a_i and ∂/∂v_r,i.
-        if let (Some(sw), Some((y2, iy2, half_l2, r2))) = (second.as_mut(), seed2) {
-            let t2 = sw.t;
-            debug_assert!((t2.vr[i] - (vi - vri)).amax() <= 1e-12 * (1.0 + vi.amax()));
-            if i > 0 {
-                gq[i] += s.dot_cross_force(&(y2 - s.times(sw.b[i])), &t2.f[i]);
-            }
-            let vr2 = t2.vr[i];
-            let ba2 = ba2_c + iy2;
-            bv += half_l2 + r2;
-            let mut bvr2 = bvr2_c + half_l2;
-            bvr2 += s.scaled_cross_force(v[i], &ba2);
-            gv[i] -= s.dot_of_cross_force(&vr2, &ba2);
-            gq[i] -= s.dot_cross_motion(&ba2, &t2.ap[i]);
-            sw.gvr[i] += s.dot(&bvr2);
-            gq[i] -= s.dot_cross_motion(&bvr2, &vr2);
-            if i > 0 {
-                ba2_c = force_to_parent(&x[i], &ba2);
-                bvr2_c = force_to_parent(&x[i], &bvr2);
-            }
-        }
         // v_i = X_i⁻¹ v_{i−1} + S v, v_r,i likewise.
         gv[i] += s.dot(&bv);
         gvr[i] += s.dot(&bvr);
         gq[i] -= s.dot_cross_motion(&bv, &vi) + s.dot_cross_motion(&bvr, &vri);
         if i > 0 {
-            ba_c = force_to_parent(&x[i], &ba);
-            bv_c = force_to_parent(&x[i], &bv);
-            bvr_c = force_to_parent(&x[i], &bvr);
+            ba_bvr_c = force_to_parent2(&x[i], &V6x2::new(&ba, &bvr));
+            (bv_c, df) = force_to_parent2(&x[i], &V6x2::new(&bv, &df)).lanes();
         }
     }
 }
 
-/// `(½ L(z), v ×* I z)` of the reverse sweep: `L(z) = I (z × v) − z ×* I v − v ×* I z` is
-/// `2 ∂/∂w ⟨z, B(v) w⟩` (`iv = I v`, `iz = I z`).
+/// Two reverse sweeps of [`passivity_rnea_into`] in one pass over the bodies: the sweep of
+/// [`rnea_vjp_into`] at `a_r = ar` (seed `b`, tape `t` of the `a_r = 0` pass) and that of the
+/// [`SecondSweep`] (seed `b₂`). `(∂/∂q, ∂/∂v)` of `σ + σ₂` into `gq`, `gv`, `∂σ/∂v_r` into `gvr`
+/// and `∂σ₂/∂v_r` into the second sweep's. The chain of `∂/∂v_i`, linear in the seeds and the
+/// same in both passes, runs once for their sum. The products both seeds share (`J_i b`,
+/// `I_i y`, `½ L(y)` and the chains of `∂/∂a_i`, `∂/∂v_r,i`) run on both at once, a lane each
+/// ([`super::pair`]): the values are bitwise those of two separate one-seed chains.
+/// `bf`, `dap` are scratch.
+///
+/// The second seed's pass at `v_r₂ = v − v_r` has `K(z; v_r₂) = L(z) + 2 v_i ×* I z −
+/// K(z; v_r)`, so its `∂/∂v_i` joins the first's as `½ K(y − y₂; v_r) + ½ L(y₂) + v_i ×* I y₂`.
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn half_l(
-    inertia: &SpatialInertia<f64>,
-    v: &Vector6<f64>,
-    iv: &Vector6<f64>,
-    z: &Vector6<f64>,
-    iz: &Vector6<f64>,
-) -> (Vector6<f64>, Vector6<f64>) {
-    let r = cross_force(v, iz);
-    let l = inertia.apply(&cross_motion(z, v)) - cross_force(z, iv) - r;
-    (l * 0.5, r)
+pub(crate) fn rnea_vjp2_into(
+    chain: &SerialChain,
+    x: &[Pose<f64>],
+    t: &RneaTapeRef<'_>,
+    ar: &[f64],
+    v: &[f64],
+    b: &[f64],
+    bf: &mut [V6x2<f64>],
+    dap: &mut [Vector6<f64>],
+    gq: &mut [f64],
+    gv: &mut [f64],
+    gvr: &mut [f64],
+    second: SecondSweep<'_, '_>,
+) {
+    let l = chain.links(x.len());
+    if chain.revolute_z() {
+        rnea_vjp2_kernel(chain, x, t, ar, v, b, bf, dap, gq, gv, gvr, second, |_| {
+            RevoluteZ
+        });
+    } else {
+        rnea_vjp2_kernel(chain, x, t, ar, v, b, bf, dap, gq, gv, gvr, second, |i| {
+            l.subspaces[i]
+        });
+    }
+}
+
+/// [`rnea_vjp2_into`] with the subspaces `axis(i)`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn rnea_vjp2_kernel<A: Subspace2<f64>>(
+    chain: &SerialChain,
+    x: &[Pose<f64>],
+    t: &RneaTapeRef<'_>,
+    ar: &[f64],
+    v: &[f64],
+    b: &[f64],
+    bf: &mut [V6x2<f64>],
+    dap: &mut [Vector6<f64>],
+    gq: &mut [f64],
+    gv: &mut [f64],
+    gvr: &mut [f64],
+    second: SecondSweep<'_, '_>,
+    axis: impl Fn(usize) -> A,
+) {
+    let n = x.len();
+    let l = chain.links(n);
+    let z = Vector6::zeros();
+    let (t2, b2) = (second.t, second.b);
+    // Δa_i, carried forward; J_i b and J_i b₂ side by side.
+    let mut da = z;
+    for i in 0..n {
+        let s = axis(i);
+        let own = s.times2(F2([b[i], b2[i]]));
+        bf[i] = if i == 0 {
+            own
+        } else {
+            adjoint_inv_apply2(&x[i], &bf[i - 1]) + own
+        };
+        let moved = if i == 0 {
+            z
+        } else {
+            adjoint_inv_apply(&x[i], &da)
+        };
+        dap[i] = moved;
+        da = s.times(ar[i]) + moved;
+    }
+    gq.iter_mut().for_each(|g| *g = 0.0);
+    gv.iter_mut().for_each(|g| *g = 0.0);
+    gvr.iter_mut().for_each(|g| *g = 0.0);
+    second.gvr.iter_mut().for_each(|g| *g = 0.0);
+    // The chains of ∂/∂a_i and ∂/∂v_r,i of both seeds; those of ∂/∂v_i and ΔF_i (carried
+    // backward, moved to the parent with ∂/∂v_i at the end of each body).
+    let (mut ba_c, mut bvr_c) = (V6x2::zeros(), V6x2::zeros());
+    let (mut bv_c, mut df) = (z, z);
+    for i in (0..n).rev() {
+        let s = axis(i);
+        let inertia = &l.spatial[i];
+        let yy = bf[i];
+        let iyy = inertia.apply2(&yy);
+        let (vi, vri, vr2) = (t.v[i], t.vr[i], t2.vr[i]);
+        debug_assert!((vr2 - (vi - vri)).amax() <= 1e-12 * (1.0 + vi.amax()));
+        let (yd, iyd) = (yy.lane(0) - yy.lane(1), iyy.lane(0) - iyy.lane(1));
+        // F_i and X_i⁻¹ a_{i−1} of the first pass at a_r = ar.
+        let (i_cm, ida) = inertia
+            .apply2(&V6x2::new(
+                &cross_motion(&yd, &vri),
+                &(s.times(ar[i]) + dap[i]),
+            ))
+            .lanes();
+        df += ida;
+        let (fi, api) = (t.f[i] + df, t.ap[i] + dap[i]);
+        // F_{i−1} += X_i⁻ᵀ F_i.
+        let f_moved = s.dot_cross_force2(
+            &(yy - s.times2(F2([b[i], b2[i]]))),
+            &V6x2::new(&fi, &t2.f[i]),
+        );
+        // f_i = I a_i + B(v_i) v_r,i (I v_i, I v_r,i from the tape): B's adjoints are
+        // ∂/∂v_i ⟨z, B(v_i) v_r⟩ = ½ K(z; v_r), K(z; w) = −z ×* I w + I (z × w) + w ×* I z,
+        // and ∂/∂v_r = ½ L(z), L(z) = I (z × v_i) − z ×* I v_i − v_i ×* I z.
+        let ba = ba_c + iyy;
+        let (half_ls, rs) = half_l2(
+            inertia,
+            &V6x2::splat(&vi),
+            &V6x2::splat(&t.iv[i]),
+            &yy,
+            &iyy,
+        );
+        let mut bvr = bvr_c + half_ls;
+        let (yd_ivr, vr_iyd) =
+            cross_force2(&V6x2::new(&yd, &vri), &V6x2::new(&t.ivr[i], &iyd)).lanes();
+        let mut bv = bv_c + (-yd_ivr + i_cm + vr_iyd) * 0.5;
+        // a_i = X_i⁻¹ a_{i−1} + S a_r + v_r,i × S v_i.
+        bvr += s.scaled_cross_force2(F2::splat(v[i]), &ba);
+        let vrs = V6x2::new(&vri, &vr2);
+        let v_moved = s.dot_of_cross_force2(&vrs, &ba);
+        let a_moved = s.dot_cross_motion2(&ba, &V6x2::new(&api, &t2.ap[i]));
+        let (f_moved, v_moved, a_moved) = (f_moved.0, v_moved.0, a_moved.0);
+        if i > 0 {
+            gq[i] += f_moved[0];
+        }
+        gv[i] -= v_moved[0];
+        gq[i] -= a_moved[0];
+        // The second seed's own terms, in the order of its one-seed sweep.
+        if i > 0 {
+            gq[i] += f_moved[1];
+        }
+        bv += half_ls.lane(1) + rs.lane(1);
+        gv[i] -= v_moved[1];
+        gq[i] -= a_moved[1];
+        let vr_own = s.dot2(&bvr).0;
+        let vr_moved = s.dot_cross_motion2(&bvr, &vrs).0;
+        second.gvr[i] += vr_own[1];
+        gq[i] -= vr_moved[1];
+        // v_i = X_i⁻¹ v_{i−1} + S v, v_r,i likewise.
+        gv[i] += s.dot(&bv);
+        gvr[i] += vr_own[0];
+        gq[i] -= s.dot_cross_motion(&bv, &vi) + vr_moved[0];
+        if i > 0 {
+            ba_c = force_to_parent2(&x[i], &ba);
+            bvr_c = force_to_parent2(&x[i], &bvr);
+            (bv_c, df) = force_to_parent2(&x[i], &V6x2::new(&bv, &df)).lanes();
+        }
+    }
 }
 
 /// `∇_q ⟨B, J_b(q)⟩` from `J_b` itself: `∂J_j/∂q_k = J_j × J_k` for `k > j` (body Jacobian of a
@@ -826,7 +1041,7 @@ mod tests {
     #[test]
     fn fused_reverse_sweeps_match_the_separate_ones() {
         type Buffers = Vec<Vec<Vector6<f64>>>;
-        fn pass<A: Subspace<f64>>(
+        fn pass<A: Subspace2<f64>>(
             chain: &SerialChain,
             x: &[Pose<f64>],
             (v, vr, ar): (&[f64], &[f64], &[f64]),
@@ -885,7 +1100,7 @@ mod tests {
             }
         }
         #[allow(clippy::too_many_arguments)]
-        fn sweep<A: Subspace<f64>>(
+        fn sweep<A: Subspace2<f64>>(
             chain: &SerialChain,
             x: &[Pose<f64>],
             t: &Buffers,
@@ -896,37 +1111,49 @@ mod tests {
             axis: impl Fn(usize) -> A,
         ) -> [Vec<f64>; 3] {
             let n = x.len();
-            let (mut bf, mut bf2, mut dap) = (
-                vec![Vector6::zeros(); n],
-                vec![Vector6::zeros(); n],
-                vec![Vector6::zeros(); n],
-            );
+            let (mut bf, mut dap) = (vec![Vector6::zeros(); n], vec![Vector6::zeros(); n]);
             let (mut gq, mut gv, mut gvr) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-            let t2 = second.as_ref().map(|s| view(s.0));
-            let second = second.map(|(_, b2, gvr2)| SecondSweep {
-                t: t2.as_ref().unwrap(),
-                b: b2,
-                bf: &mut bf2,
-                gvr: gvr2,
-            });
-            rnea_vjp_kernel(
-                chain,
-                x,
-                &view(t),
-                ar,
-                v,
-                b,
-                &mut bf,
-                &mut dap,
-                &mut gq,
-                &mut gv,
-                &mut gvr,
-                second,
-                axis,
-            );
+            match second {
+                Some((t2, b2, gvr2)) => {
+                    let mut bf2 = vec![V6x2::zeros(); n];
+                    rnea_vjp2_kernel(
+                        chain,
+                        x,
+                        &view(t),
+                        ar.expect("the fused sweep is at a_r = ar"),
+                        v,
+                        b,
+                        &mut bf2,
+                        &mut dap,
+                        &mut gq,
+                        &mut gv,
+                        &mut gvr,
+                        SecondSweep {
+                            t: &view(t2),
+                            b: b2,
+                            gvr: gvr2,
+                        },
+                        axis,
+                    );
+                }
+                None => rnea_vjp_kernel(
+                    chain,
+                    x,
+                    &view(t),
+                    ar,
+                    v,
+                    b,
+                    &mut bf,
+                    &mut dap,
+                    &mut gq,
+                    &mut gv,
+                    &mut gvr,
+                    axis,
+                ),
+            }
             [gq, gv, gvr]
         }
-        fn all<A: Subspace<f64>>(
+        fn all<A: Subspace2<f64>>(
             chain: &SerialChain,
             x: &[Pose<f64>],
             axis: impl Fn(usize) -> A + Copy,

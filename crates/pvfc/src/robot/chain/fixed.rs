@@ -10,9 +10,11 @@
 //! (k > j). Both are checked against automatic differentiation in the tests.
 
 use super::dynamics::{
-    body_jacobian_into, crba_into, jacobian_vjp_add, joint_transforms_into, passivity_rnea_into,
-    rnea_vjp_into, RneaTape, RneaTapeRef, SameV, SecondSweep,
+    body_jacobian_into, coriolis_torque_rnea_into, crba_into, jacobian_vjp_add,
+    joint_transforms_into, passivity_rnea_into, rnea_vjp2_into, rnea_vjp_into, RneaTape,
+    RneaTapeRef, SameV, SecondSweep,
 };
+use super::pair::V6x2;
 use super::{SerialChain, SpatialInertia};
 use crate::lie::Pose;
 use crate::robot::FixedArm;
@@ -176,7 +178,6 @@ impl<const N: usize> FixedChain<N> {
             gq.as_mut_slice(),
             gv.as_mut_slice(),
             gvr.as_mut_slice(),
-            None,
         );
         (gq, gv, gvr)
     }
@@ -295,6 +296,30 @@ impl<const N: usize> FixedArm<N> for FixedChain<N> {
         tau
     }
 
+    /// Both passes in one pass over the bodies (the chain kernel `coriolis_torque_rnea_into`),
+    /// bitwise the values of the two passes.
+    #[inline(always)]
+    fn coriolis_torque_pass_into<S: Real>(
+        &self,
+        x: &[Pose<S>; N],
+        _mass: &SMatrix<S, N, N>,
+        v: &SVector<S, N>,
+        w: &SVector<S, N>,
+        (_w2, a2): (&SVector<S, N>, &SVector<S, N>),
+        tape: &mut ChainTape<S, N>,
+        torque_tape: &mut ChainTape<S, N>,
+    ) -> (SVector<S, N>, SVector<S, N>) {
+        let (mut c_w, mut m_c) = (SVector::<S, N>::zeros(), SVector::<S, N>::zeros());
+        coriolis_torque_rnea_into(
+            &self.chain,
+            x,
+            (v.as_slice(), w.as_slice(), a2.as_slice()),
+            (&mut tape.view(), &mut torque_tape.view()),
+            (c_w.as_mut_slice(), m_c.as_mut_slice()),
+        );
+        (c_w, m_c)
+    }
+
     /// The tape already holds the pass with `a_r = a` (on `same_v`'s body velocities): one
     /// reverse sweep.
     fn torque_vjp(
@@ -344,14 +369,13 @@ impl<const N: usize> FixedArm<N> for FixedChain<N> {
         (_w2, _a2, b2): (&SVector<f64, N>, &SVector<f64, N>, &SVector<f64, N>),
     ) -> [SVector<f64, N>; 4] {
         let [mut gq, mut gv, mut gw, mut gw2] = [SVector::<f64, N>::zeros(); 4];
-        let mut bf = [Vector6::zeros(); N];
-        let mut bf2 = [Vector6::zeros(); N];
+        let mut bf = [V6x2::zeros(); N];
         let mut dap = [Vector6::zeros(); N];
-        rnea_vjp_into(
+        rnea_vjp2_into(
             &self.chain,
             x,
             &tape.view_ref(),
-            Some(a.as_slice()),
+            a.as_slice(),
             v.as_slice(),
             b.as_slice(),
             &mut bf,
@@ -359,12 +383,11 @@ impl<const N: usize> FixedArm<N> for FixedChain<N> {
             gq.as_mut_slice(),
             gv.as_mut_slice(),
             gw.as_mut_slice(),
-            Some(SecondSweep {
+            SecondSweep {
                 t: &Self::torque_view(tape, torque_tape),
                 b: b2.as_slice(),
-                bf: &mut bf2,
                 gvr: gw2.as_mut_slice(),
-            }),
+            },
         );
         [gq, gv, gw, gw2]
     }

@@ -38,6 +38,7 @@
 mod dh;
 mod dynamics;
 mod fixed;
+mod pair;
 mod spatial;
 mod urdf;
 

@@ -1,6 +1,7 @@
 //! Spatial algebra of the chain algorithms (Featherstone's, in body frames, `[v; ω]` ordering):
 //! spatial inertias, the motion and force cross products, and the change of frame of a wrench.
 
+use super::pair::{V6x2, F2};
 use super::RigidInertia;
 use crate::lie::{adjoint_apply, hat, Pose};
 use crate::scalar::{c, Real};
@@ -130,6 +131,89 @@ pub(crate) trait Subspace<S: Real>: Copy {
     fn inertia_times(&self, inertia: &SpatialInertia<S>) -> Vector6<S>;
     /// `Ad(g) S`.
     fn moved(&self, g: &Pose<S>) -> Vector6<S>;
+}
+
+/// [`Subspace`]'s products for both seeds of the fused reverse sweep ([`super::pair`]): each lane
+/// is bitwise the one-seed product. By default lane by lane; [`RevoluteZ`] writes them out.
+pub(crate) trait Subspace2<S: Real>: Subspace<S> {
+    /// `S a`.
+    #[inline(always)]
+    fn times2(&self, a: F2<S>) -> V6x2<S> {
+        V6x2::new(&self.times(a.0[0]), &self.times(a.0[1]))
+    }
+    /// `Sᵀ m`.
+    #[inline(always)]
+    fn dot2(&self, m: &V6x2<S>) -> F2<S> {
+        F2([self.dot(&m.lane(0)), self.dot(&m.lane(1))])
+    }
+    /// `uᵀ (S ×* f)`.
+    #[inline(always)]
+    fn dot_cross_force2(&self, u: &V6x2<S>, f: &V6x2<S>) -> F2<S> {
+        F2([
+            self.dot_cross_force(&u.lane(0), &f.lane(0)),
+            self.dot_cross_force(&u.lane(1), &f.lane(1)),
+        ])
+    }
+    /// `uᵀ (S × m)`.
+    #[inline(always)]
+    fn dot_cross_motion2(&self, u: &V6x2<S>, m: &V6x2<S>) -> F2<S> {
+        F2([
+            self.dot_cross_motion(&u.lane(0), &m.lane(0)),
+            self.dot_cross_motion(&u.lane(1), &m.lane(1)),
+        ])
+    }
+    /// `Sᵀ (a ×* f)`.
+    #[inline(always)]
+    fn dot_of_cross_force2(&self, a: &V6x2<S>, f: &V6x2<S>) -> F2<S> {
+        F2([
+            self.dot_of_cross_force(&a.lane(0), &f.lane(0)),
+            self.dot_of_cross_force(&a.lane(1), &f.lane(1)),
+        ])
+    }
+    /// `(S a) ×* f`.
+    #[inline(always)]
+    fn scaled_cross_force2(&self, a: F2<S>, f: &V6x2<S>) -> V6x2<S> {
+        V6x2::new(
+            &self.scaled_cross_force(a.0[0], &f.lane(0)),
+            &self.scaled_cross_force(a.0[1], &f.lane(1)),
+        )
+    }
+}
+
+impl<S: Real> Subspace2<S> for Vector6<S> {}
+
+/// [`RevoluteZ`]'s products of [`Subspace`], each lane by the same operations.
+impl<S: Real> Subspace2<S> for RevoluteZ {
+    #[inline(always)]
+    fn times2(&self, a: F2<S>) -> V6x2<S> {
+        let z = F2::zero();
+        V6x2([z, z, z, z, z, a])
+    }
+    #[inline(always)]
+    fn dot2(&self, m: &V6x2<S>) -> F2<S> {
+        m.0[5]
+    }
+    #[inline(always)]
+    fn dot_cross_force2(&self, u: &V6x2<S>, f: &V6x2<S>) -> F2<S> {
+        let (u, f) = (&u.0, &f.0);
+        -(u[0] * f[1]) + u[1] * f[0] - u[3] * f[4] + u[4] * f[3]
+    }
+    #[inline(always)]
+    fn dot_cross_motion2(&self, u: &V6x2<S>, m: &V6x2<S>) -> F2<S> {
+        let (u, m) = (&u.0, &m.0);
+        -(u[0] * m[1]) + u[1] * m[0] - u[3] * m[4] + u[4] * m[3]
+    }
+    #[inline(always)]
+    fn dot_of_cross_force2(&self, a: &V6x2<S>, f: &V6x2<S>) -> F2<S> {
+        let (a, f) = (&a.0, &f.0);
+        (a[3] * f[4] - a[4] * f[3]) + (a[0] * f[1] - a[1] * f[0])
+    }
+    #[inline(always)]
+    fn scaled_cross_force2(&self, a: F2<S>, f: &V6x2<S>) -> V6x2<S> {
+        let z = F2::zero();
+        let f = &f.0;
+        V6x2([-(a * f[1]), a * f[0], z, -(a * f[4]), a * f[3], z])
+    }
 }
 
 /// Any subspace, by the dense products.
