@@ -154,15 +154,18 @@ enum Chunk {
     K16(DualBuf<16>),
 }
 
+/// Runs `$e` on the chunk's buffers `$b`. A width that `P::AD_MIN_VARIABLES` rules out is not
+/// compiled for `P` (its arm's guard is a constant), and [`AdScratch::new`] never picks it.
 macro_rules! dispatch {
-    ($self:expr, $b:ident => $e:expr) => {
+    ($self:expr, $p:ty, $b:ident => $e:expr) => {
         match &mut $self.chunk {
-            Chunk::K2($b) => $e,
-            Chunk::K4($b) => $e,
-            Chunk::K6($b) => $e,
-            Chunk::K8($b) => $e,
-            Chunk::K12($b) => $e,
+            Chunk::K2($b) if const { <$p>::AD_MIN_VARIABLES <= 2 } => $e,
+            Chunk::K4($b) if const { <$p>::AD_MIN_VARIABLES <= 4 } => $e,
+            Chunk::K6($b) if const { <$p>::AD_MIN_VARIABLES <= 6 } => $e,
+            Chunk::K8($b) if const { <$p>::AD_MIN_VARIABLES <= 8 } => $e,
+            Chunk::K12($b) if const { <$p>::AD_MIN_VARIABLES <= 12 } => $e,
             Chunk::K16($b) => $e,
+            _ => unreachable!("AdScratch::new picks no width below the problem's AD_MIN_VARIABLES"),
         }
     };
 }
@@ -190,17 +193,18 @@ fn scatter<const K: usize>(
     }
 }
 
-/// AD workspace: the chunk width is the smallest of {2, 4, 6, 8, 12, 16} covering `n_x + n_u`,
-/// or 16 with several passes for larger problems.
+/// AD workspace: the chunk width is the smallest of {2, 4, 6, 8, 12, 16} covering `n_x + n_u`
+/// and the problem's [`OcpProblem::AD_MIN_VARIABLES`], or 16 with several passes for larger
+/// problems.
 #[derive(Clone, Debug)]
 pub(crate) struct AdScratch {
     chunk: Chunk,
 }
 
 impl AdScratch {
-    /// Buffers for `n_x` states, `n_u` inputs and `n_c` constraints.
-    pub(crate) fn new(nx: usize, nu: usize, nc: usize) -> Self {
-        let n = nx + nu;
+    /// Buffers for `n_x` states, `n_u` inputs and `n_c` constraints of a problem `P`.
+    pub(crate) fn new<P: OcpProblem>(nx: usize, nu: usize, nc: usize) -> Self {
+        let n = (nx + nu).max(P::AD_MIN_VARIABLES);
         let chunk = match n {
             0..=2 => Chunk::K2(DualBuf::new(nx, nu, nc)),
             3..=4 => Chunk::K4(DualBuf::new(nx, nu, nc)),
@@ -225,7 +229,7 @@ impl AdScratch {
         gx: &mut [f64],
         gu: &mut [f64],
     ) {
-        dispatch!(self, b => b.stage(p, t, x, u, dt, lam, gx, gu))
+        dispatch!(self, P, b => b.stage(p, t, x, u, dt, lam, gx, gu))
     }
 
     /// AD path: `gx = wᵀ ∂c/∂x`, `gu = wᵀ ∂c/∂u` (overwritten).
@@ -240,7 +244,7 @@ impl AdScratch {
         gx: &mut [f64],
         gu: &mut [f64],
     ) {
-        dispatch!(self, b => b.constraint_vjp(p, t, x, u, w, gx, gu))
+        dispatch!(self, P, b => b.constraint_vjp(p, t, x, u, w, gx, gu))
     }
 
     /// AD path: `g = ∂φ/∂x(t, x)ᵀ`.
@@ -251,7 +255,7 @@ impl AdScratch {
         x: &[f64],
         g: &mut [f64],
     ) {
-        dispatch!(self, b => b.terminal(p, t, x, g))
+        dispatch!(self, P, b => b.terminal(p, t, x, g))
     }
 }
 
@@ -381,7 +385,7 @@ pub fn check_derivatives<P: OcpProblem>(
 ) -> Result<DerivativeCheck, CgmresError> {
     let nx = problem.state_dim();
     let nu = problem.input_dim();
-    let mut ad = AdScratch::new(nx, nu, 0);
+    let mut ad = AdScratch::new::<P>(nx, nu, 0);
     let (mut hx, mut hu, mut ax, mut au) =
         (vec![0.0; nx], vec![0.0; nu], vec![0.0; nx], vec![0.0; nu]);
     let mut sx = vec![0.0; nx];
@@ -494,7 +498,7 @@ pub fn check_constraint_derivatives<P: OcpProblem>(
     let nx = problem.state_dim();
     let nu = problem.input_dim();
     let nc = problem.constraint_dim();
-    let mut ad = AdScratch::new(nx, nu, nc);
+    let mut ad = AdScratch::new::<P>(nx, nu, nc);
     let (mut hx, mut hu, mut ax, mut au) =
         (vec![0.0; nx], vec![0.0; nu], vec![0.0; nx], vec![0.0; nu]);
     let mut out: Option<f64> = None;

@@ -107,7 +107,7 @@ impl<P: OcpProblem> Core<P> {
         let n = settings.n_steps;
         let nc = p.constraint_dim();
         Self {
-            ad: AdScratch::new(nx, nu, nc),
+            ad: AdScratch::new::<P>(nx, nu, nc),
             cons: Constraints::new(nc, p.barrier(), nx, nu),
             p,
             settings,

@@ -5,7 +5,9 @@
 //! `c(t, x, u) ≤ 0` and optionally a discrete step Φ — once,
 //! generically over the scalar ([`OcpProblem`], [`Real`]). The solver owns the discretization,
 //! derives every derivative exactly by forward-mode automatic differentiation (chunked
-//! `DualSVec64<K>`, allocation-free), and runs one continuation step per sampling period.
+//! `DualSVec64<K>`, allocation-free; a problem whose size has a compile-time lower bound states
+//! it in [`OcpProblem::AD_MIN_VARIABLES`], and only the chunk widths it leaves possible are
+//! compiled), and runs one continuation step per sampling period.
 //!
 //! # Method (Ohtsuka, Automatica 40(4), 2004)
 //! - Horizon `T(t)` (fixed, or `T_f(1 − e^{−α t})`), `Δτ = T/N`, `t_i = t + iΔτ`.

@@ -188,6 +188,13 @@ pub trait OcpProblem {
     /// Input dimension `n_u > 0`.
     fn input_dim(&self) -> usize;
 
+    /// A lower bound on `n_x + n_u` known at compile time (default 0). The AD path takes its
+    /// dual width from `n_x + n_u` (the smallest of 2, 4, 6, 8, 12 and 16 that covers it, 16 in
+    /// several passes beyond) and compiles only the widths this bound leaves possible: above 12,
+    /// only the 16-wide duals, about a sixth of the AD code and of its build time. A bound above
+    /// the true size is safe: AD then runs wider than it needs.
+    const AD_MIN_VARIABLES: usize = 0;
+
     /// Continuous dynamics `dx = f(t, x, u)`; `x.len() = dx.len() = n_x`, `u.len() = n_u`.
     fn dynamics<S: Real>(&self, t: S, x: &[S], u: &[S], dx: &mut [S]);
 

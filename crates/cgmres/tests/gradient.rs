@@ -112,3 +112,58 @@ proptest! {
         prop_assert!(e < 1e-6, "{:?}: relative error {:e}", step, e);
     }
 }
+
+/// [`Nonlinear`] (3 states, 2 inputs) declaring `AD_MIN_VARIABLES = 16`, above its true size:
+/// AD then runs on the 16-wide duals only, with 11 idle directions.
+#[derive(Clone, Copy, Debug)]
+struct Overstated(Nonlinear);
+
+impl cgmres::OcpProblem for Overstated {
+    type StageRecord = ();
+    const AD_MIN_VARIABLES: usize = 16;
+    fn state_dim(&self) -> usize {
+        self.0.state_dim()
+    }
+    fn input_dim(&self) -> usize {
+        self.0.input_dim()
+    }
+    fn dynamics<S: cgmres::Real>(&self, t: S, x: &[S], u: &[S], dx: &mut [S]) {
+        self.0.dynamics(t, x, u, dx)
+    }
+    fn stage_cost<S: cgmres::Real>(&self, t: S, x: &[S], u: &[S]) -> S {
+        self.0.stage_cost(t, x, u)
+    }
+    fn terminal_cost<S: cgmres::Real>(&self, t: S, x: &[S]) -> S {
+        self.0.terminal_cost(t, x)
+    }
+    fn step<S: cgmres::Real>(&self, t: S, x: &[S], u: &[S], dt: S, x_next: &mut [S]) {
+        self.0.step(t, x, u, dt, x_next)
+    }
+}
+
+/// A compile-time bound above the problem's size only widens the AD chunk: each direction's
+/// derivative is the same sequence of operations at any width, so the residual is bitwise that
+/// of the 6-wide duals the problem's size picks.
+#[test]
+fn an_overstated_ad_bound_gives_the_same_residual() {
+    for step in [StepKind::Euler, StepKind::Rk2, StepKind::Rotation] {
+        let u = fixed_point(8);
+        let (x0, t) = ([0.4, -0.3, 0.2], 0.3);
+        let settings = Settings {
+            horizon: Horizon::Fixed(0.8),
+            n_steps: 8,
+            ..Settings::default()
+        };
+        let mut narrow = Cgmres::new(Nonlinear { step }, settings.clone()).expect("valid");
+        let mut wide = Cgmres::new(Overstated(Nonlinear { step }), settings).expect("valid");
+        narrow.set_solution(&u).unwrap();
+        wide.set_solution(&u).unwrap();
+        let f_narrow = narrow.evaluate_residual(t, &x0).unwrap().to_vec();
+        let f_wide = wide.evaluate_residual(t, &x0).unwrap().to_vec();
+        assert!(
+            f_narrow.iter().any(|v| *v != 0.0),
+            "{step:?}: a zero residual tests nothing"
+        );
+        assert_eq!(f_narrow, f_wide, "{step:?}");
+    }
+}

@@ -22,6 +22,7 @@ struct FastAgainstReference<P> {
 }
 
 impl<P: OcpProblem> OcpProblem for FastAgainstReference<P> {
+    const AD_MIN_VARIABLES: usize = P::AD_MIN_VARIABLES;
     /// The fast model's record, so that `check_derivatives` also compares its recorded path.
     type StageRecord = P::StageRecord;
     fn state_dim(&self) -> usize {

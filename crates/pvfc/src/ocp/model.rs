@@ -963,6 +963,10 @@ fn write_nan<S: Real>(out: &mut [S]) {
 }
 
 impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
+    /// `n_x + n_u ≥ 26` (the two error poses' 14 states and the 12 pose inputs, with no
+    /// joint): AD compiles only its 16-wide duals.
+    const AD_MIN_VARIABLES: usize = 26;
+
     fn state_dim(&self) -> usize {
         if self.limits.is_some() {
             3 * N + 14

@@ -140,6 +140,10 @@ fn quat_rate<S: Real>(q: &[S; 4], w: &Vector3<S>) -> [S; 4] {
 }
 
 impl OcpProblem for ReferenceOcp {
+    /// `n_x + n_u ≥ 26` (the two error poses' 14 states and the 12 pose inputs, with no
+    /// joint): AD compiles only its 16-wide duals.
+    const AD_MIN_VARIABLES: usize = 26;
+
     type StageRecord = ();
     fn state_dim(&self) -> usize {
         self.layout.state_dim()
