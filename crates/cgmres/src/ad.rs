@@ -154,16 +154,30 @@ enum Chunk {
     K16(DualBuf<16>),
 }
 
+/// The chunk width for `n` variables: the smallest of {2, 4, 6, 8, 12, 16} that covers them, or
+/// 16 (several passes). The one table of widths, for [`AdScratch::new`] and [`dispatch!`]'s
+/// guards alike.
+const fn chunk_width(n: usize) -> usize {
+    match n {
+        0..=2 => 2,
+        3..=4 => 4,
+        5..=6 => 6,
+        7..=8 => 8,
+        9..=12 => 12,
+        _ => 16,
+    }
+}
+
 /// Runs `$e` on the chunk's buffers `$b`. A width that `P::AD_MIN_VARIABLES` rules out is not
 /// compiled for `P` (its arm's guard is a constant), and [`AdScratch::new`] never picks it.
 macro_rules! dispatch {
     ($self:expr, $p:ty, $b:ident => $e:expr) => {
         match &mut $self.chunk {
-            Chunk::K2($b) if const { <$p>::AD_MIN_VARIABLES <= 2 } => $e,
-            Chunk::K4($b) if const { <$p>::AD_MIN_VARIABLES <= 4 } => $e,
-            Chunk::K6($b) if const { <$p>::AD_MIN_VARIABLES <= 6 } => $e,
-            Chunk::K8($b) if const { <$p>::AD_MIN_VARIABLES <= 8 } => $e,
-            Chunk::K12($b) if const { <$p>::AD_MIN_VARIABLES <= 12 } => $e,
+            Chunk::K2($b) if const { chunk_width(<$p>::AD_MIN_VARIABLES) <= 2 } => $e,
+            Chunk::K4($b) if const { chunk_width(<$p>::AD_MIN_VARIABLES) <= 4 } => $e,
+            Chunk::K6($b) if const { chunk_width(<$p>::AD_MIN_VARIABLES) <= 6 } => $e,
+            Chunk::K8($b) if const { chunk_width(<$p>::AD_MIN_VARIABLES) <= 8 } => $e,
+            Chunk::K12($b) if const { chunk_width(<$p>::AD_MIN_VARIABLES) <= 12 } => $e,
             Chunk::K16($b) => $e,
             _ => unreachable!("AdScratch::new picks no width below the problem's AD_MIN_VARIABLES"),
         }
@@ -204,13 +218,12 @@ pub(crate) struct AdScratch {
 impl AdScratch {
     /// Buffers for `n_x` states, `n_u` inputs and `n_c` constraints of a problem `P`.
     pub(crate) fn new<P: OcpProblem>(nx: usize, nu: usize, nc: usize) -> Self {
-        let n = (nx + nu).max(P::AD_MIN_VARIABLES);
-        let chunk = match n {
-            0..=2 => Chunk::K2(DualBuf::new(nx, nu, nc)),
-            3..=4 => Chunk::K4(DualBuf::new(nx, nu, nc)),
-            5..=6 => Chunk::K6(DualBuf::new(nx, nu, nc)),
-            7..=8 => Chunk::K8(DualBuf::new(nx, nu, nc)),
-            9..=12 => Chunk::K12(DualBuf::new(nx, nu, nc)),
+        let chunk = match chunk_width((nx + nu).max(P::AD_MIN_VARIABLES)) {
+            2 => Chunk::K2(DualBuf::new(nx, nu, nc)),
+            4 => Chunk::K4(DualBuf::new(nx, nu, nc)),
+            6 => Chunk::K6(DualBuf::new(nx, nu, nc)),
+            8 => Chunk::K8(DualBuf::new(nx, nu, nc)),
+            12 => Chunk::K12(DualBuf::new(nx, nu, nc)),
             _ => Chunk::K16(DualBuf::new(nx, nu, nc)),
         };
         Self { chunk }
@@ -572,4 +585,19 @@ pub fn check_constraint_derivatives<P: OcpProblem>(
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::chunk_width;
+
+    #[test]
+    fn the_chunk_width_is_the_smallest_that_covers_the_variables() {
+        const WIDTHS: [usize; 6] = [2, 4, 6, 8, 12, 16];
+        for n in 0..=40 {
+            let w = chunk_width(n);
+            let smallest = WIDTHS.iter().copied().find(|&k| k >= n).unwrap_or(16);
+            assert_eq!(w, smallest, "n = {n}");
+        }
+    }
 }

@@ -9,6 +9,12 @@
 //! Every function here performs, in each lane, the scalar operations of its one-chain
 //! counterpart in [`super::spatial`] and [`crate::lie`] (nalgebra's, in nalgebra's order), so
 //! each lane's result is bitwise that of the one-chain product (tested for `f64`).
+//!
+//! For `f64` on x86_64 the pair operations are SSE2 vector instructions (`addpd`, `subpd`,
+//! `mulpd`), which round each lane exactly as the scalar instruction does. Written as plain
+//! arrays, the pairs were often split and repacked by LLVM, which chose its own lanes: 11.6 % of
+//! the 6-joint arms' sweep instructions were shuffles. The scalar path stays for the other scalar
+//! types (the dual numbers of AD).
 
 use super::spatial::SpatialInertia;
 use crate::lie::Pose;
@@ -33,10 +39,85 @@ impl<S: Real> F2<S> {
     }
 }
 
+/// `f64` pairs as SSE2 vectors: the same IEEE operation in each lane, so bitwise the scalar
+/// results, but kept packed (LLVM otherwise repacks the two lanes' scalars with shuffles).
+#[cfg(target_arch = "x86_64")]
+mod lanes {
+    use super::F2;
+    use crate::scalar::Real;
+    use std::any::TypeId;
+    use std::arch::x86_64::{
+        __m128d, _mm_add_pd, _mm_loadu_pd, _mm_mul_pd, _mm_set1_pd, _mm_storeu_pd, _mm_sub_pd,
+    };
+
+    /// A lane-wise operation.
+    #[derive(Clone, Copy)]
+    pub(super) enum Op {
+        Add,
+        Sub,
+        Mul,
+    }
+
+    /// `op(a, b)`.
+    #[inline(always)]
+    unsafe fn apply(op: Op, a: __m128d, b: __m128d) -> __m128d {
+        // SAFETY (caller): SSE2 is part of x86_64.
+        unsafe {
+            match op {
+                Op::Add => _mm_add_pd(a, b),
+                Op::Sub => _mm_sub_pd(a, b),
+                Op::Mul => _mm_mul_pd(a, b),
+            }
+        }
+    }
+
+    /// `op` on both lanes of `a`, `b` where `S` is `f64`.
+    #[inline(always)]
+    pub(super) fn binary<S: Real>(a: F2<S>, b: F2<S>, op: Op) -> Option<F2<S>> {
+        if TypeId::of::<S>() != TypeId::of::<f64>() {
+            return None;
+        }
+        let mut out = a;
+        // SAFETY: `S` is `f64`, so `F2<S>` is two consecutive `f64`; SSE2 is part of x86_64.
+        unsafe {
+            let r = apply(
+                op,
+                _mm_loadu_pd(a.0.as_ptr().cast()),
+                _mm_loadu_pd(b.0.as_ptr().cast()),
+            );
+            _mm_storeu_pd(out.0.as_mut_ptr().cast(), r);
+        }
+        Some(out)
+    }
+
+    /// `op` on both lanes of `a` and the scalar `k` in both lanes, where `S` is `f64`.
+    #[inline(always)]
+    pub(super) fn by_scalar<S: Real>(a: F2<S>, k: S, op: Op) -> Option<F2<S>> {
+        if TypeId::of::<S>() != TypeId::of::<f64>() {
+            return None;
+        }
+        let mut out = a;
+        // SAFETY: `S` is `f64` (as in `binary`).
+        unsafe {
+            let k: f64 = *(&k as *const S).cast();
+            let r = apply(op, _mm_loadu_pd(a.0.as_ptr().cast()), _mm_set1_pd(k));
+            _mm_storeu_pd(out.0.as_mut_ptr().cast(), r);
+        }
+        Some(out)
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+use lanes::Op;
+
 impl<S: Real> Add for F2<S> {
     type Output = Self;
     #[inline(always)]
     fn add(self, o: Self) -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(r) = lanes::binary(self, o, Op::Add) {
+            return r;
+        }
         Self([self.0[0] + o.0[0], self.0[1] + o.0[1]])
     }
 }
@@ -45,6 +126,10 @@ impl<S: Real> Sub for F2<S> {
     type Output = Self;
     #[inline(always)]
     fn sub(self, o: Self) -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(r) = lanes::binary(self, o, Op::Sub) {
+            return r;
+        }
         Self([self.0[0] - o.0[0], self.0[1] - o.0[1]])
     }
 }
@@ -53,6 +138,10 @@ impl<S: Real> Mul for F2<S> {
     type Output = Self;
     #[inline(always)]
     fn mul(self, o: Self) -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(r) = lanes::binary(self, o, Op::Mul) {
+            return r;
+        }
         Self([self.0[0] * o.0[0], self.0[1] * o.0[1]])
     }
 }
@@ -61,6 +150,10 @@ impl<S: Real> Mul<S> for F2<S> {
     type Output = Self;
     #[inline(always)]
     fn mul(self, a: S) -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(r) = lanes::by_scalar(self, a, Op::Mul) {
+            return r;
+        }
         Self([self.0[0] * a, self.0[1] * a])
     }
 }
@@ -309,6 +402,41 @@ mod tests {
     fn lanes_are(p: &V6x2<f64>, a: &Vector6<f64>, b: &Vector6<f64>) {
         assert_eq!(p.lane(0), *a);
         assert_eq!(p.lane(1), *b);
+    }
+
+    /// The pair operations (SSE2 vectors for `f64` on x86_64) give bitwise each lane's scalar
+    /// operation, at signed zeros, subnormals, infinities and NaN too.
+    #[test]
+    fn pair_operations_are_the_scalar_ones_bitwise() {
+        let values = [
+            0.0,
+            -0.0,
+            1.5,
+            -2.25,
+            1e-310,
+            -3e-320,
+            1e308,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            std::f64::consts::PI,
+        ];
+        let bits = |p: F2<f64>| [p.0[0].to_bits(), p.0[1].to_bits()];
+        for &a in &values {
+            for &b in &values {
+                for &c in &values {
+                    let (x, y) = (F2([a, b]), F2([c, a]));
+                    let same = |p: F2<f64>, l0: f64, l1: f64| {
+                        assert_eq!(bits(p), [l0.to_bits(), l1.to_bits()], "{a} {b} {c}")
+                    };
+                    same(x + y, a + c, b + a);
+                    same(x - y, a - c, b - a);
+                    same(x * y, a * c, b * a);
+                    same(x * c, a * c, b * c);
+                    same(-x, -a, -b);
+                }
+            }
+        }
     }
 
     proptest! {
