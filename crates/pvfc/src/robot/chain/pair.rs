@@ -47,7 +47,7 @@ mod lanes {
     use crate::scalar::Real;
     use std::any::TypeId;
     use std::arch::x86_64::{
-        __m128d, _mm_add_pd, _mm_loadu_pd, _mm_mul_pd, _mm_set1_pd, _mm_storeu_pd, _mm_sub_pd,
+        __m128d, _mm_add_pd, _mm_loadu_pd, _mm_mul_pd, _mm_storeu_pd, _mm_sub_pd,
     };
 
     /// A lane-wise operation.
@@ -85,22 +85,6 @@ mod lanes {
                 _mm_loadu_pd(a.0.as_ptr().cast()),
                 _mm_loadu_pd(b.0.as_ptr().cast()),
             );
-            _mm_storeu_pd(out.0.as_mut_ptr().cast(), r);
-        }
-        Some(out)
-    }
-
-    /// `op` on both lanes of `a` and the scalar `k` in both lanes, where `S` is `f64`.
-    #[inline(always)]
-    pub(super) fn by_scalar<S: Real>(a: F2<S>, k: S, op: Op) -> Option<F2<S>> {
-        if TypeId::of::<S>() != TypeId::of::<f64>() {
-            return None;
-        }
-        let mut out = a;
-        // SAFETY: `S` is `f64` (as in `binary`).
-        unsafe {
-            let k: f64 = *(&k as *const S).cast();
-            let r = apply(op, _mm_loadu_pd(a.0.as_ptr().cast()), _mm_set1_pd(k));
             _mm_storeu_pd(out.0.as_mut_ptr().cast(), r);
         }
         Some(out)
@@ -150,11 +134,7 @@ impl<S: Real> Mul<S> for F2<S> {
     type Output = Self;
     #[inline(always)]
     fn mul(self, a: S) -> Self {
-        #[cfg(target_arch = "x86_64")]
-        if let Some(r) = lanes::by_scalar(self, a, Op::Mul) {
-            return r;
-        }
-        Self([self.0[0] * a, self.0[1] * a])
+        self * Self::splat(a)
     }
 }
 
