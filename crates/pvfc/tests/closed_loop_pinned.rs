@@ -57,6 +57,17 @@ const PUMA_3D: (f64, &[f64]) = (
         0.1977993474612513,
     ],
 );
+const UR5_3D: (f64, &[f64]) = (
+    0.061808328487106864,
+    &[
+        0.29329917126752686,
+        -1.2308009793305006,
+        1.7462023822197041,
+        -0.03270164746795051,
+        1.5498991183827961,
+        -0.3609003938798259,
+    ],
+);
 /// puma-3d with `[rhc.constraints] enabled = false` (the joint limits left to the plant).
 const PUMA_3D_WITHOUT_CONSTRAINTS: (f64, &[f64]) = (
     0.07464799687305415,
@@ -86,8 +97,9 @@ fn paper_sim_limits_closed_loop_is_pinned() {
 /// Not to 1e-9, like paper-sim-limits: with its limits in the OCP this closed loop amplifies
 /// round-off too (measured: ζ changed by 1e-12 relative moves J_I by 5.2e-4 relative, by 1e-9
 /// by 1.5e-4; the constraints' reverse pass fused into the stage gradient, the same derivative
-/// to 7e-15, by 7.0e-4). The same arm without the constraints is pinned to 1e-9 below (there ζ
-/// changed by 1e-9 moves J_I by 3e-11).
+/// to 7e-15, by 7.0e-4; one initial joint angle moved by one ulp, by up to 3.4e-3, see
+/// `docs/robots.md`). The same arm without the constraints is pinned to 1e-9 below (there ζ
+/// changed by 1e-9 moves J_I by 3e-11, and one ulp of an initial angle by at most 1.7e-12).
 #[test]
 fn puma_3d_closed_loop_is_pinned() {
     assert_pinned("puma-3d", PUMA_3D, 1e-2);
@@ -101,4 +113,11 @@ fn puma_3d_without_constraints_is_pinned() {
         PUMA_3D_WITHOUT_CONSTRAINTS,
         1e-9,
     );
+}
+
+/// Not to 1e-9, like puma-3d: with the UR5's torque, speed and range limits in the OCP, one ulp
+/// of one initial joint angle moves J_I by up to 4.7e-3 relative (`docs/robots.md`).
+#[test]
+fn ur5_3d_closed_loop_is_pinned() {
+    assert_pinned("ur5-3d", UR5_3D, 1e-2);
 }

@@ -211,12 +211,15 @@ enum Pinv<S: Real, const N: usize> {
 }
 
 /// LU factors with partial pivoting of a square `J_b` (N = 6): `P J_b = L U`, `L` unit lower
-/// and `U` upper triangular in one N × N matrix (no larger than the other variants of
-/// [`Pinv`], which are copied with every stage's forward quantities), `perm[k]` the row of
-/// `J_b` in row k.
+/// and `U` upper triangular in one N × N matrix, `perm[k]` the row of `J_b` in row k, and the
+/// reciprocals `1/U_kk` (the factorisation computes them for `L`'s multipliers), so that the
+/// back-substitutions multiply instead of dividing. No larger than [`Pinv`]'s `Left` variant
+/// (a Cholesky factor and its reciprocal diagonal), which matters because the forward
+/// quantities of every stage hold one.
 #[derive(Clone, Debug)]
 struct SquareLu<S: Real, const N: usize> {
     lu: SMatrix<S, N, N>,
+    inv_u: SVector<S, N>,
     perm: [u8; 6],
 }
 
@@ -226,6 +229,7 @@ impl<S: Real, const N: usize> SquareLu<S, N> {
     fn factor(jb: &SMatrix<S, 6, N>) -> Option<Self> {
         let mut f = Self {
             lu: SMatrix::zeros(),
+            inv_u: SVector::zeros(),
             perm: [0, 1, 2, 3, 4, 5],
         };
         f.refactor(jb).then_some(f)
@@ -236,7 +240,7 @@ impl<S: Real, const N: usize> SquareLu<S, N> {
     #[inline(always)]
     fn refactor(&mut self, jb: &SMatrix<S, 6, N>) -> bool {
         debug_assert_eq!(N, 6);
-        let (lu, perm) = (&mut self.lu, &mut self.perm);
+        let (lu, inv_u, perm) = (&mut self.lu, &mut self.inv_u, &mut self.perm);
         for j in 0..N {
             for i in 0..N {
                 lu[(i, j)] = jb[(i, j)];
@@ -260,6 +264,7 @@ impl<S: Real, const N: usize> SquareLu<S, N> {
                 perm.swap(p, k);
             }
             let inv = S::one() / lu[(k, k)];
+            inv_u[k] = inv;
             for i in k + 1..N {
                 let l = lu[(i, k)] * inv;
                 lu[(i, k)] = l;
@@ -289,7 +294,7 @@ impl<S: Real, const N: usize> SquareLu<S, N> {
             for j in i + 1..N {
                 s -= lu[(i, j)] * d[j];
             }
-            d[i] = s / lu[(i, i)];
+            d[i] = s * self.inv_u[i];
         }
         d
     }
@@ -306,7 +311,7 @@ impl<const N: usize> SquareLu<f64, N> {
             for j in 0..i {
                 s -= lu[(j, i)] * z[j];
             }
-            z[i] = s / lu[(i, i)];
+            z[i] = s * self.inv_u[i];
         }
         for i in (0..N).rev() {
             let mut s = z[i];
@@ -1415,7 +1420,7 @@ impl<A: FixedArm<N>, const N: usize> VisualServoModel<A, N> {
 
 #[cfg(test)]
 mod tests {
-    use super::{max_abs, Llt, Pinv, Spd};
+    use super::{max_abs, Llt, Pinv, Spd, SquareLu};
     use nalgebra::{SMatrix, SVector, Vector6};
 
     /// The written-out Cholesky factor solves as nalgebra's does (to round-off), and refuses
@@ -1481,6 +1486,45 @@ mod tests {
         assert_eq!(pinv.apply_in_place(&jb, &r), Some(fresh));
         let mut pinv = Pinv::Left(Spd::Inverse(SMatrix::zeros()));
         assert_eq!(pinv.apply_in_place(&jb, &r), Some(fresh));
+    }
+
+    /// The square `J_b`'s LU solves (by the kept reciprocals of `U`'s diagonal) against
+    /// nalgebra's fully pivoted LU, for `J_b⁻¹ a` and `J_b⁻ᵀ b`, on matrices that need row
+    /// swaps and one with a condition number near 1e6.
+    #[test]
+    fn square_lu_solves_match_nalgebra() {
+        let a = Vector6::from_fn(|i, _| 0.3 * i as f64 - 0.7);
+        let b = SVector::<f64, 6>::from_fn(|i, _| 1.1 - 0.4 * i as f64);
+        let swaps = SMatrix::<f64, 6, 6>::from_fn(|i, j| {
+            ((i * 5 + j * 2) % 7) as f64 - 3.0 + if i == j { 0.1 } else { 0.0 }
+        });
+        let dominant =
+            SMatrix::<f64, 6, 6>::from_fn(|i, j| ((i * 7 + j * 3) % 11) as f64 / 5.0 - 1.0)
+                + SMatrix::identity() * 2.0;
+        // Columns scaled over five decades, as a wrist's are against the shoulder's.
+        let graded =
+            SMatrix::<f64, 6, 6>::from_fn(|i, j| dominant[(i, j)] * 10f64.powi(-(j as i32)));
+        for jb in [swaps, dominant, graded] {
+            let lu = SquareLu::factor(&jb).expect("regular");
+            let reference = jb.full_piv_lu();
+            let d = lu.solve(&a);
+            let d_ref = reference.solve(&a).expect("regular");
+            let z = lu.solve_transpose(&b);
+            let z_ref = jb.transpose().full_piv_lu().solve(&b).expect("regular");
+            let cond = jb.norm() * jb.try_inverse().expect("regular").norm();
+            let tol = 1e-15 * cond;
+            assert!(
+                (d - d_ref).norm() <= tol * d_ref.norm(),
+                "J_b⁻¹ a: {d} vs {d_ref}"
+            );
+            assert!(
+                (z - z_ref).norm() <= tol * z_ref.norm(),
+                "J_b⁻ᵀ b: {z} vs {z_ref}"
+            );
+            // And the residuals themselves are at round-off.
+            assert!((jb * d - a).norm() <= 1e-14 * jb.norm() * d.norm());
+            assert!((jb.transpose() * z - b).norm() <= 1e-14 * jb.norm() * z.norm());
+        }
     }
 
     /// `max_abs` is the largest magnitude, NaN entries skipped as `f64::max` skips them.
