@@ -1489,8 +1489,9 @@ mod tests {
     }
 
     /// The square `J_b`'s LU solves (by the kept reciprocals of `U`'s diagonal) against
-    /// nalgebra's fully pivoted LU, for `J_b⁻¹ a` and `J_b⁻ᵀ b`, on matrices that need row
-    /// swaps and one with a condition number near 1e6.
+    /// nalgebra's fully pivoted LU, for `J_b⁻¹ a` and `J_b⁻ᵀ b`, to 1e-15 × the condition
+    /// number: a matrix that needs row swaps, a diagonally dominant one, and that one with its
+    /// columns graded over five decades.
     #[test]
     fn square_lu_solves_match_nalgebra() {
         let a = Vector6::from_fn(|i, _| 0.3 * i as f64 - 0.7);
