@@ -317,6 +317,247 @@ pub(crate) fn adjoint_inv_apply2<S: Real>(g: &Pose<S>, twist: &V6x2<S>) -> V6x2<
     V6x2::stack(&lin, &ang)
 }
 
+/// The structure of a revolute-z joint's rotation `R = P R_z(q)` (`X_i`'s, as
+/// [`super::Body::transform_revolute_z`] forms it) that the kernels exploit. With the placement
+/// rotation `P` exactly `I`, `R_x(π/2)` or `R_x(−π/2)`, as DH tables with `α ∈ {0, ±π/2}` give
+/// ([`super::dh`] makes those angles exact), `R` is
+/// `[[c, −s, 0], [s, c, 0], [0, 0, 1]]`, `[[c, −s, 0], [0, 0, −1], [s, c, 0]]` or
+/// `[[c, −s, 0], [0, 0, 1], [−s, −c, 0]]`: four entries are exact zeros and one is ±1, so a
+/// product with `R` or `Rᵀ` is two two-term sums and a copy instead of three three-term sums.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum JointRotation {
+    /// Any placement: the dense products.
+    General,
+    /// `P = I`.
+    Identity,
+    /// `P = R_x(π/2)`.
+    RxPlus,
+    /// `P = R_x(−π/2)`.
+    RxMinus,
+}
+
+impl JointRotation {
+    /// The structure of the placement rotation `p` (exact entries only).
+    pub(crate) fn of(p: &Matrix3<f64>) -> Self {
+        let rx = |s: f64| Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -s, 0.0, s, 0.0);
+        if *p == Matrix3::identity() {
+            Self::Identity
+        } else if *p == rx(1.0) {
+            Self::RxPlus
+        } else if *p == rx(-1.0) {
+            Self::RxMinus
+        } else {
+            Self::General
+        }
+    }
+}
+
+/// What the kernels know of a revolute-z joint's `X_i = (P R_z(q), p)`: the structure of its
+/// rotation, and whether `p_y = 0` (a standard DH link's `p = (a, 0, d)`), which drops two
+/// products of each `p ×`. The products dropped are exact zeros and the sums keep their
+/// operands, so every value is the dense product's (signed zeros aside: `−0 + 0` is `+0`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct JointFrame {
+    pub(crate) rotation: JointRotation,
+    pub(crate) p_y_zero: bool,
+}
+
+impl JointFrame {
+    /// No structure: the dense products.
+    pub(crate) const GENERAL: Self = Self {
+        rotation: JointRotation::General,
+        p_y_zero: false,
+    };
+
+    /// The structure of a revolute-z joint's placement (exact entries only).
+    pub(crate) fn of(placement: &Pose<f64>) -> Self {
+        Self {
+            rotation: JointRotation::of(&placement.r),
+            p_y_zero: placement.p[1] == 0.0,
+        }
+    }
+}
+
+/// What a rotation multiplies: a scalar (one chain) or a pair (two).
+pub(crate) trait Lane<S>:
+    Copy + Add<Output = Self> + Sub<Output = Self> + Mul<S, Output = Self> + Neg<Output = Self>
+{
+}
+impl<S: Real> Lane<S> for S {}
+impl<S: Real> Lane<S> for F2<S> {}
+
+/// `m x` for a structured `m` (not [`JointRotation::General`]), the nonzero products in
+/// [`mat_vec`]'s order. (A branch per rotation: choosing the rows by index instead, one code
+/// path for the three, took 3 % more instructions.)
+#[inline(always)]
+fn rot<S: Real, L: Lane<S>>(rotation: JointRotation, m: &Matrix3<S>, x: &[L; 3]) -> [L; 3] {
+    debug_assert_ne!(rotation, JointRotation::General);
+    let two = |r: usize| x[0] * m[(r, 0)] + x[1] * m[(r, 1)];
+    match rotation {
+        JointRotation::RxPlus => [two(0), -x[2], two(2)],
+        JointRotation::RxMinus => [two(0), x[2], two(2)],
+        _ => [two(0), two(1), x[2]],
+    }
+}
+
+/// `mᵀ x` for a structured `m` (not [`JointRotation::General`]), the nonzero products in
+/// [`mat_t_vec`]'s order.
+#[inline(always)]
+fn rot_t<S: Real, L: Lane<S>>(rotation: JointRotation, m: &Matrix3<S>, x: &[L; 3]) -> [L; 3] {
+    debug_assert_ne!(rotation, JointRotation::General);
+    match rotation {
+        JointRotation::RxPlus | JointRotation::RxMinus => {
+            let third = if rotation == JointRotation::RxPlus {
+                -x[1]
+            } else {
+                x[1]
+            };
+            [
+                x[0] * m[(0, 0)] + x[2] * m[(2, 0)],
+                x[0] * m[(0, 1)] + x[2] * m[(2, 1)],
+                third,
+            ]
+        }
+        _ => [
+            x[0] * m[(0, 0)] + x[1] * m[(1, 0)],
+            x[0] * m[(0, 1)] + x[1] * m[(1, 1)],
+            x[2],
+        ],
+    }
+}
+
+/// `p × w` (nalgebra's cross), without `p_y`'s products where it is zero (`−(w₁p₂)` for
+/// `0·w₂ − w₁p₂`: the same value, and `v − (−x)` is `v + x` exactly).
+#[inline(always)]
+fn p_cross<S: Real, L: Lane<S>>(p: &Vector3<S>, p_y_zero: bool, w: &[L; 3]) -> [L; 3] {
+    if p_y_zero {
+        [-(w[1] * p[2]), w[0] * p[2] - w[2] * p[0], w[1] * p[0]]
+    } else {
+        [
+            w[2] * p[1] - w[1] * p[2],
+            w[0] * p[2] - w[2] * p[0],
+            w[1] * p[0] - w[0] * p[1],
+        ]
+    }
+}
+
+#[inline(always)]
+fn arr3<S: Real>(v: &Vector6<S>, k: usize) -> [S; 3] {
+    [v[k], v[k + 1], v[k + 2]]
+}
+
+#[inline(always)]
+fn vec6<S: Real>(a: &[S; 3], b: &[S; 3]) -> Vector6<S> {
+    Vector6::new(a[0], a[1], a[2], b[0], b[1], b[2])
+}
+
+/// A joint's `X_i` with its structure ([`JointFrame`]): the transforms of the chain kernels,
+/// each the dense one ([`crate::lie::adjoint_inv_apply`], [`super::spatial::force_to_parent`],
+/// their pair versions and [`SpatialInertia::expressed_in_parent`]) for a general frame.
+#[derive(Clone, Copy)]
+pub(crate) struct JointX<'a, S: Real> {
+    pub(crate) x: &'a Pose<S>,
+    pub(crate) frame: JointFrame,
+}
+
+impl<S: Real> JointX<'_, S> {
+    /// Whether to take the dense products: for a general frame, and for any scalar but `f64`
+    /// (the dual numbers of AD, where speed does not matter: the test folds away in each
+    /// instantiation, so only the `f64` kernels compile the structured products).
+    #[inline(always)]
+    fn dense(&self) -> bool {
+        self.frame.rotation == JointRotation::General
+            || std::any::TypeId::of::<S>() != std::any::TypeId::of::<f64>()
+    }
+
+    /// `Ad(X⁻¹) m = [Rᵀ(v − p × ω); Rᵀ ω]`.
+    #[inline(always)]
+    pub(crate) fn inv_apply(&self, m: &Vector6<S>) -> Vector6<S> {
+        if self.dense() {
+            return crate::lie::adjoint_inv_apply(self.x, m);
+        }
+        let (v, w) = (arr3(m, 0), arr3(m, 3));
+        let pw = p_cross(&self.x.p, self.frame.p_y_zero, &w);
+        let u: [S; 3] = std::array::from_fn(|k| v[k] - pw[k]);
+        let r = self.frame.rotation;
+        vec6(&rot_t(r, &self.x.r, &u), &rot_t(r, &self.x.r, &w))
+    }
+
+    /// [`Self::inv_apply`] of both chains.
+    #[inline(always)]
+    pub(crate) fn inv_apply2(&self, m: &V6x2<S>) -> V6x2<S> {
+        if self.dense() {
+            return adjoint_inv_apply2(self.x, m);
+        }
+        let (v, w) = (m.top(), m.bottom());
+        let u = sub3(&v, &p_cross(&self.x.p, self.frame.p_y_zero, &w));
+        let r = self.frame.rotation;
+        V6x2::stack(&rot_t(r, &self.x.r, &u), &rot_t(r, &self.x.r, &w))
+    }
+
+    /// `X_iᵀ f = [R f; R n + p × R f]`, a force of body i in its parent's frame.
+    #[inline(always)]
+    pub(crate) fn force_to_parent(&self, f: &Vector6<S>) -> Vector6<S> {
+        if self.dense() {
+            return super::spatial::force_to_parent(self.x, f);
+        }
+        let r = self.frame.rotation;
+        let rf = rot(r, &self.x.r, &arr3(f, 0));
+        let rn = rot(r, &self.x.r, &arr3(f, 3));
+        let prf = p_cross(&self.x.p, self.frame.p_y_zero, &rf);
+        vec6(&rf, &std::array::from_fn(|k| rn[k] + prf[k]))
+    }
+
+    /// [`Self::force_to_parent`] of both chains.
+    #[inline(always)]
+    pub(crate) fn force_to_parent2(&self, f: &V6x2<S>) -> V6x2<S> {
+        if self.dense() {
+            return force_to_parent2(self.x, f);
+        }
+        let r = self.frame.rotation;
+        let rf = rot(r, &self.x.r, &f.top());
+        let rn = rot(r, &self.x.r, &f.bottom());
+        V6x2::stack(
+            &rf,
+            &add3(&rn, &p_cross(&self.x.p, self.frame.p_y_zero, &rf)),
+        )
+    }
+
+    /// `g X⁻¹ = (R_g Rᵀ, R_g (−Rᵀ p) + p_g)` ([`Pose::inverse`] and the composition), with
+    /// `Rᵀ p` and `R_g Rᵀ` (by rows of `R_g`) as structured products.
+    #[inline(always)]
+    pub(crate) fn after_inverse(&self, g: &Pose<S>) -> Pose<S> {
+        if self.dense() {
+            return *g * self.x.inverse();
+        }
+        let (r, f) = (&self.x.r, self.frame.rotation);
+        let rtp = rot_t(f, r, &[self.x.p[0], self.x.p[1], self.x.p[2]]);
+        let p_inv = -Vector3::from(rtp);
+        let row = |a: usize| rot(f, r, &[g.r[(a, 0)], g.r[(a, 1)], g.r[(a, 2)]]);
+        let rows = [row(0), row(1), row(2)];
+        Pose {
+            p: g.r * p_inv + g.p,
+            r: Matrix3::from_fn(|a, b| rows[a][b]),
+        }
+    }
+
+    /// [`SpatialInertia::expressed_in_parent`]: `R h`, `R I_o` (by columns) and `R I_o Rᵀ`
+    /// (by rows of `R I_o`) as structured products, the rest as there.
+    #[inline(always)]
+    pub(crate) fn inertia_to_parent(&self, si: &SpatialInertia<S>) -> SpatialInertia<S> {
+        if self.dense() {
+            return si.expressed_in_parent(self.x);
+        }
+        let (r, f) = (&self.x.r, self.frame.rotation);
+        let rh = Vector3::from(rot(f, r, &[si.h[0], si.h[1], si.h[2]]));
+        let col = |k: usize| rot(f, r, &[si.i_o[(0, k)], si.i_o[(1, k)], si.i_o[(2, k)]]);
+        let ri = [col(0), col(1), col(2)];
+        let row = |a: usize| rot(f, r, &[ri[0][a], ri[1][a], ri[2][a]]);
+        let rir = [row(0), row(1), row(2)];
+        si.parallel_axis(&self.x.p, rh, |a, b| rir[a][b])
+    }
+}
+
 /// `(½ L(z), v ×* I z)` of the reverse sweep, `L(z) = I (z × v) − z ×* I v − v ×* I z`
 /// (`2 ∂/∂w ⟨z, B(v) w⟩`), for both chains `z` at the same `v`, `iv = I v`, `iz = I z`.
 #[inline(always)]
@@ -415,6 +656,83 @@ mod tests {
                     same(x * c, a * c, b * c);
                     same(-x, -a, -b);
                 }
+            }
+        }
+    }
+
+    /// The placement rotations of the three structured rotations.
+    fn placement(rotation: JointRotation) -> Matrix3<f64> {
+        let rx = |s: f64| Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -s, 0.0, s, 0.0);
+        match rotation {
+            JointRotation::Identity => Matrix3::identity(),
+            JointRotation::RxPlus => rx(1.0),
+            JointRotation::RxMinus => rx(-1.0),
+            JointRotation::General => unreachable!(),
+        }
+    }
+
+    const STRUCTURED: [JointRotation; 3] = [
+        JointRotation::Identity,
+        JointRotation::RxPlus,
+        JointRotation::RxMinus,
+    ];
+
+    #[test]
+    fn joint_frames_are_recognised_exactly() {
+        for rotation in STRUCTURED {
+            assert_eq!(JointRotation::of(&placement(rotation)), rotation);
+            let x = Pose::new(Vector3::new(0.2, 0.0, -0.1), placement(rotation));
+            assert_eq!(
+                JointFrame::of(&x),
+                JointFrame {
+                    rotation,
+                    p_y_zero: true
+                }
+            );
+            let y = Pose::new(Vector3::new(0.2, 1e-300, -0.1), placement(rotation));
+            assert!(!JointFrame::of(&y).p_y_zero);
+        }
+        let mut near = placement(JointRotation::RxPlus);
+        near[(1, 1)] = 6.123233995736766e-17;
+        assert_eq!(JointRotation::of(&near), JointRotation::General);
+        assert_eq!(
+            JointRotation::of(&Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0)),
+            JointRotation::General
+        );
+    }
+
+    proptest! {
+        /// The structured transforms give the dense ones' values (`==`, so signed zeros aside),
+        /// one chain and two, on `X = (P R_z(q), p)` formed as the revolute-z kernels form it.
+        #[test]
+        fn structured_joint_transforms_are_the_dense_ones(
+            q in -7.0f64..7.0, p in proptest::array::uniform3(-1.0f64..1.0),
+            a in v6(), b in v6(), i in inertia(),
+        ) {
+            for (rotation, p_y_zero) in STRUCTURED.into_iter().flat_map(|r| [(r, false), (r, true)]) {
+                let pr = placement(rotation);
+                let (s, co) = q.sin_cos();
+                let (c0, c1) = (pr.column(0), pr.column(1));
+                let r = Matrix3::from_columns(&[c0 * co + c1 * s, c1 * co - c0 * s, pr.column(2).into()]);
+                let p = Vector3::new(p[0], if p_y_zero { 0.0 } else { p[1] }, p[2]);
+                let x = Pose::new(p, r);
+                let frame = JointFrame::of(&Pose::new(p, pr));
+                prop_assert_eq!(frame, JointFrame { rotation, p_y_zero });
+                let fast = JointX { x: &x, frame };
+                let dense = JointX { x: &x, frame: JointFrame::GENERAL };
+                let ab = V6x2::new(&a, &b);
+                prop_assert_eq!(fast.inv_apply(&a), dense.inv_apply(&a));
+                prop_assert_eq!(fast.force_to_parent(&a), dense.force_to_parent(&a));
+                prop_assert_eq!(fast.inv_apply2(&ab), dense.inv_apply2(&ab));
+                prop_assert_eq!(fast.force_to_parent2(&ab), dense.force_to_parent2(&ab));
+                let g = Pose::from_rotvec(Vector3::new(0.3, -1.2, 0.8), Vector3::new(0.1, 0.5, -0.4));
+                let (fg, dg) = (fast.after_inverse(&g), dense.after_inverse(&g));
+                prop_assert_eq!((fg.r, fg.p), (dg.r, dg.p));
+                let (fi, di) = (fast.inertia_to_parent(&i), dense.inertia_to_parent(&i));
+                prop_assert_eq!((fi.m, fi.h, fi.i_o), (di.m, di.h, di.i_o));
+                // and the dense ones are the functions the kernels called before
+                prop_assert_eq!(dense.inv_apply(&a), adjoint_inv_apply(&x, &a));
+                prop_assert_eq!(dense.force_to_parent(&a), force_to_parent(&x, &a));
             }
         }
     }
