@@ -26,10 +26,6 @@
 //! given in frame i. Modified DH (Craig): `T_i = Rx(α_{i−1}) Tx(a_{i−1}) Rz(θ_i) Tz(d_i)`, the row
 //! of link i holding `α_{i−1}, a_{i−1}`; the joint axis is `z_i`, inertia in frame i. The hand is
 //! frame n times `tool`.
-//!
-//! An `alpha` or `theta` within 1e-15 rad of a multiple of π/2 is that right angle exactly
-//! (`1.5707963267948966` has cosine 6.1e-17 in floating point, not 0): the link rotations then
-//! have exact zero and ±1 entries, which the chain kernels skip.
 
 use super::{Body, ChainError, JointType, RigidInertia, SerialChain};
 use crate::lie::Pose;
@@ -152,36 +148,18 @@ fn default_gravity() -> [f64; 3] {
     [0.0, 0.0, -9.81]
 }
 
-/// `(cos a, sin a)` when `a` is within 1e-15 rad of a multiple of π/2, exact: a table's
-/// `α = 1.5707963267948966` means a right angle, whose cosine would come out as 6.1e-17 and hide
-/// the zero entries of the joint rotations that the chain kernels exploit
-/// ([`super::pair::JointFrame`]); `None` otherwise.
-fn right_angle(a: f64) -> Option<(f64, f64)> {
-    let (s, c) = a.sin_cos();
-    let snap = |x: f64| {
-        if x.abs() < 1e-15 {
-            0.0
-        } else {
-            x.signum()
-        }
-    };
-    (c.abs() < 1e-15 || s.abs() < 1e-15).then(|| (snap(c), snap(s)))
-}
-
 fn rot_x(a: f64) -> Pose<f64> {
-    let r = match right_angle(a) {
-        Some((c, s)) => Matrix3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c),
-        None => nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), a).into_inner(),
-    };
-    Pose::new(Vector3::zeros(), r)
+    Pose::new(
+        Vector3::zeros(),
+        nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), a).into_inner(),
+    )
 }
 
 fn rot_z(a: f64) -> Pose<f64> {
-    let r = match right_angle(a) {
-        Some((c, s)) => Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0),
-        None => nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), a).into_inner(),
-    };
-    Pose::new(Vector3::zeros(), r)
+    Pose::new(
+        Vector3::zeros(),
+        nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), a).into_inner(),
+    )
 }
 
 fn trans(x: f64, y: f64, z: f64) -> Pose<f64> {
@@ -337,30 +315,5 @@ impl DhTable {
             previous * tool,
             Vector3::from(self.gravity),
         )
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use std::f64::consts::{FRAC_PI_2, PI};
-
-    #[test]
-    fn right_angles_are_exact() {
-        assert_eq!(right_angle(0.0), Some((1.0, 0.0)));
-        assert_eq!(right_angle(FRAC_PI_2), Some((0.0, 1.0)));
-        assert_eq!(right_angle(-FRAC_PI_2), Some((0.0, -1.0)));
-        assert_eq!(right_angle(PI), Some((-1.0, 0.0)));
-        assert_eq!(right_angle(FRAC_PI_2 + 1e-12), None);
-        assert_eq!(right_angle(0.3), None);
-        let r = rot_x(FRAC_PI_2).r;
-        assert_eq!(
-            r,
-            Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0)
-        );
-        // Other angles as before.
-        let a = 0.7;
-        let dense = nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), a).into_inner();
-        assert_eq!(rot_x(a).r, dense);
     }
 }

@@ -6,28 +6,20 @@
 //! and [`Manipulator`]) and the stack arrays of [`FixedChain`](super::FixedChain) (the
 //! receding-horizon model's hot path). Kernels never allocate.
 
-use super::pair::{cross_force2, cross_motion2, half_l2, JointFrame, JointX, V6x2, F2};
-use super::spatial::{
-    cross_force, cross_motion, stack, RevoluteZ, SpatialInertia, Subspace, Subspace2,
+use super::pair::{
+    adjoint_inv_apply2, cross_force2, cross_motion2, force_to_parent2, half_l2, V6x2, F2,
 };
-use super::{Links, SerialChain};
+use super::spatial::{
+    cross_force, cross_motion, force_to_parent, stack, RevoluteZ, SpatialInertia, Subspace,
+    Subspace2,
+};
+use super::SerialChain;
 use crate::error::Error;
-use crate::lie::Pose;
+use crate::lie::{adjoint_inv_apply, Pose};
 use crate::robot::{solve_spd, Manipulator};
 use crate::scalar::{c, Real};
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix6xX, Vector3, Vector6};
 use std::ops::IndexMut;
-
-/// Body `i`'s [`JointFrame`] for kernels with the subspaces `A`: the chain's where they are
-/// the revolute-z ones, else (a constant) the dense transforms.
-#[inline(always)]
-fn frame_of<S: Real, A: Subspace<S>>(l: &Links<'_>, i: usize) -> JointFrame {
-    if A::REVOLUTE_Z {
-        l.frames[i]
-    } else {
-        JointFrame::GENERAL
-    }
-}
 
 /// `X_i(q_i)` of every body into `x` (`q`, `x`: n entries).
 #[inline(always)]
@@ -68,18 +60,13 @@ fn body_jacobian_kernel<S: Real, J: IndexMut<(usize, usize), Output = S>, A: Sub
     jb: &mut J,
     axis: impl Fn(usize) -> A,
 ) {
-    let l = chain.links(x.len());
     let mut g_hj: Pose<S> = chain.hand_inverse().lift();
     for j in (0..x.len()).rev() {
         let col = axis(j).moved(&g_hj);
         for r in 0..6 {
             jb[(r, j)] = col[r];
         }
-        g_hj = JointX {
-            x: &x[j],
-            frame: frame_of::<S, A>(&l, j),
-        }
-        .after_inverse(&g_hj);
+        g_hj = g_hj * x[j].inverse();
     }
 }
 
@@ -112,16 +99,12 @@ fn crba_kernel<S: Real, M: IndexMut<(usize, usize), Output = S>, A: Subspace2<S>
 ) {
     let n = x.len();
     let l = chain.links(n);
-    let jx = |i: usize| JointX {
-        x: &x[i],
-        frame: frame_of::<S, A>(&l, i),
-    };
     let ic = &mut ic[..n];
     for (ic, s) in ic.iter_mut().zip(l.spatial) {
         *ic = s.lift();
     }
     for i in (1..n).rev() {
-        let moved = jx(i).inertia_to_parent(&ic[i]);
+        let moved = ic[i].expressed_in_parent(&x[i]);
         ic[i - 1].add(&moved);
     }
     // Columns i and i − 1 side by side ([`super::pair`]): after column i's first step they
@@ -139,13 +122,13 @@ fn crba_kernel<S: Real, M: IndexMut<(usize, usize), Output = S>, A: Subspace2<S>
         let (f_lower, m_lower) = diagonal(lower);
         m[(upper, upper)] = m_upper;
         m[(lower, lower)] = m_lower;
-        let f_upper = jx(upper).force_to_parent(&f_upper);
+        let f_upper = force_to_parent(&x[upper], &f_upper);
         let m_ul = axis(lower).dot(&f_upper);
         m[(upper, lower)] = m_ul;
         m[(lower, upper)] = m_ul;
         let mut f = V6x2::new(&f_upper, &f_lower);
         for j in (0..lower).rev() {
-            f = jx(j + 1).force_to_parent2(&f);
+            f = force_to_parent2(&x[j + 1], &f);
             let [m_u, m_l] = axis(j).dot2(&f).0;
             m[(upper, j)] = m_u;
             m[(j, upper)] = m_u;
@@ -240,10 +223,6 @@ fn passivity_rnea_kernel<S: Real, A: Subspace2<S>>(
 ) {
     let n = x.len();
     let l = chain.links(n);
-    let jx = |i: usize| JointX {
-        x: &x[i],
-        frame: frame_of::<S, A>(&l, i),
-    };
     let z = Vector6::<S>::zeros();
     let half = c::<S>(0.5);
     let mut a_prev = if gravity {
@@ -257,13 +236,16 @@ fn passivity_rnea_kernel<S: Real, A: Subspace2<S>>(
         let ap = if i == 0 && !gravity {
             z
         } else {
-            jx(i).inv_apply(&a_prev)
+            adjoint_inv_apply(&x[i], &a_prev)
         };
         let (vi, vri) = match given_v {
             Some(g) => (g.v[i], g.v[i] - g.vr[i]),
-            None if i == 0 => (s.times(v[0]), jx(0).inv_apply(&z) + s.times(v_r[0])),
+            None if i == 0 => (
+                s.times(v[0]),
+                adjoint_inv_apply(&x[0], &z) + s.times(v_r[0]),
+            ),
             // v_i and v_r,i side by side ([`super::pair`]).
-            None => (jx(i).inv_apply2(&V6x2::new(&t.v[i - 1], &t.vr[i - 1]))
+            None => (adjoint_inv_apply2(&x[i], &V6x2::new(&t.v[i - 1], &t.vr[i - 1]))
                 + s.times2(F2([v[i], v_r[i]])))
             .lanes(),
         };
@@ -295,7 +277,7 @@ fn passivity_rnea_kernel<S: Real, A: Subspace2<S>>(
     for i in (0..n).rev() {
         tau[i] = axis(i).dot(&t.f[i]) + a_r[i] * c::<S>(l.bodies[i].armature);
         if i > 0 {
-            let fp = jx(i).force_to_parent(&t.f[i]);
+            let fp = force_to_parent(&x[i], &t.f[i]);
             t.f[i - 1] += fp;
         }
     }
@@ -339,10 +321,6 @@ fn coriolis_torque_rnea_kernel<S: Real, A: Subspace2<S>>(
 ) {
     let n = x.len();
     let l = chain.links(n);
-    let jx = |i: usize| JointX {
-        x: &x[i],
-        frame: frame_of::<S, A>(&l, i),
-    };
     let z = Vector6::<S>::zeros();
     let (zero, half) = (S::zero(), c::<S>(0.5));
     let (mut a1_prev, mut a2_prev) = (z, z);
@@ -350,12 +328,17 @@ fn coriolis_torque_rnea_kernel<S: Real, A: Subspace2<S>>(
         let s = axis(i);
         let inertia = l.spatial[i].lift::<S>();
         let (vi, vri, ap1, ap2) = if i == 0 {
-            (s.times(v[0]), jx(0).inv_apply(&z) + s.times(v_r[0]), z, z)
+            (
+                s.times(v[0]),
+                adjoint_inv_apply(&x[0], &z) + s.times(v_r[0]),
+                z,
+                z,
+            )
         } else {
-            let (vi, vri) = (jx(i).inv_apply2(&V6x2::new(&t1.v[i - 1], &t1.vr[i - 1]))
+            let (vi, vri) = (adjoint_inv_apply2(&x[i], &V6x2::new(&t1.v[i - 1], &t1.vr[i - 1]))
                 + s.times2(F2([v[i], v_r[i]])))
             .lanes();
-            let (ap1, ap2) = jx(i).inv_apply2(&V6x2::new(&a1_prev, &a2_prev)).lanes();
+            let (ap1, ap2) = adjoint_inv_apply2(&x[i], &V6x2::new(&a1_prev, &a2_prev)).lanes();
             (vi, vri, ap1, ap2)
         };
         let (iv, ivr) = inertia.apply2(&V6x2::new(&vi, &vri)).lanes();
@@ -387,9 +370,7 @@ fn coriolis_torque_rnea_kernel<S: Real, A: Subspace2<S>>(
         tau1[i] = axis(i).dot(&t1.f[i]) + zero * armature;
         tau2[i] = axis(i).dot(&t2.f[i]) + a2[i] * armature;
         if i > 0 {
-            let (fp1, fp2) = jx(i)
-                .force_to_parent2(&V6x2::new(&t1.f[i], &t2.f[i]))
-                .lanes();
+            let (fp1, fp2) = force_to_parent2(&x[i], &V6x2::new(&t1.f[i], &t2.f[i])).lanes();
             t1.f[i - 1] += fp1;
             t2.f[i - 1] += fp2;
         }
@@ -457,10 +438,6 @@ fn rnea_vjp_kernel<A: Subspace<f64>>(
 ) {
     let n = x.len();
     let l = chain.links(n);
-    let jx = |i: usize| JointX {
-        x: &x[i],
-        frame: frame_of::<f64, A>(&l, i),
-    };
     let z = Vector6::zeros();
     // Δa_i, carried forward; J_i b and Δa_i side by side ([`super::pair`]).
     let mut da = z;
@@ -477,12 +454,12 @@ fn rnea_vjp_kernel<A: Subspace<f64>>(
         }
         match ar {
             Some(ar) => {
-                let (y, moved) = jx(i).inv_apply2(&V6x2::new(&bf[i - 1], &da)).lanes();
+                let (y, moved) = adjoint_inv_apply2(&x[i], &V6x2::new(&bf[i - 1], &da)).lanes();
                 bf[i] = y + own;
                 dap[i] = moved;
                 da = s.times(ar[i]) + moved;
             }
-            None => bf[i] = jx(i).inv_apply(&bf[i - 1]) + own,
+            None => bf[i] = adjoint_inv_apply(&x[i], &bf[i - 1]) + own,
         }
     }
     gq.iter_mut().for_each(|g| *g = 0.0);
@@ -534,8 +511,8 @@ fn rnea_vjp_kernel<A: Subspace<f64>>(
         gvr[i] += s.dot(&bvr);
         gq[i] -= s.dot_cross_motion(&bv, &vi) + s.dot_cross_motion(&bvr, &vri);
         if i > 0 {
-            ba_bvr_c = jx(i).force_to_parent2(&V6x2::new(&ba, &bvr));
-            (bv_c, df) = jx(i).force_to_parent2(&V6x2::new(&bv, &df)).lanes();
+            ba_bvr_c = force_to_parent2(&x[i], &V6x2::new(&ba, &bvr));
+            (bv_c, df) = force_to_parent2(&x[i], &V6x2::new(&bv, &df)).lanes();
         }
     }
 }
@@ -599,10 +576,6 @@ fn rnea_vjp2_kernel<A: Subspace2<f64>>(
 ) {
     let n = x.len();
     let l = chain.links(n);
-    let jx = |i: usize| JointX {
-        x: &x[i],
-        frame: frame_of::<f64, A>(&l, i),
-    };
     let z = Vector6::zeros();
     let (t2, b2) = (second.t, second.b);
     // Δa_i, carried forward; J_i b and J_i b₂ side by side.
@@ -613,9 +586,13 @@ fn rnea_vjp2_kernel<A: Subspace2<f64>>(
         bf[i] = if i == 0 {
             own
         } else {
-            jx(i).inv_apply2(&bf[i - 1]) + own
+            adjoint_inv_apply2(&x[i], &bf[i - 1]) + own
         };
-        let moved = if i == 0 { z } else { jx(i).inv_apply(&da) };
+        let moved = if i == 0 {
+            z
+        } else {
+            adjoint_inv_apply(&x[i], &da)
+        };
         dap[i] = moved;
         da = s.times(ar[i]) + moved;
     }
@@ -691,9 +668,9 @@ fn rnea_vjp2_kernel<A: Subspace2<f64>>(
         gvr[i] += vr_own[0];
         gq[i] -= s.dot_cross_motion(&bv, &vi) + vr_moved[0];
         if i > 0 {
-            ba_c = jx(i).force_to_parent2(&ba);
-            bvr_c = jx(i).force_to_parent2(&bvr);
-            (bv_c, df) = jx(i).force_to_parent2(&V6x2::new(&bv, &df)).lanes();
+            ba_c = force_to_parent2(&x[i], &ba);
+            bvr_c = force_to_parent2(&x[i], &bvr);
+            (bv_c, df) = force_to_parent2(&x[i], &V6x2::new(&bv, &df)).lanes();
         }
     }
 }
@@ -954,7 +931,6 @@ impl Manipulator for SerialChain {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::robot::chain::pair::JointRotation;
     use crate::robot::chain::shipped;
 
     fn close(a: f64, b: f64, what: &str) {
@@ -996,9 +972,6 @@ mod tests {
             for (a, b) in jz.iter().zip(jd.iter()) {
                 close(*a, *b, "J_b");
             }
-            let mut jg = Matrix6xX::zeros(n);
-            body_jacobian_kernel(&chain.with_general_frames(), &x, &mut jg, |_| RevoluteZ);
-            assert_eq!(jg, jz, "{name}: J_b");
             let zi = SpatialInertia {
                 m: 0.0,
                 h: Vector3::zeros(),
@@ -1011,11 +984,6 @@ mod tests {
             for (a, b) in mz.iter().zip(md.iter()) {
                 close(*a, *b, "M");
             }
-            // The structured X_i give the dense ones' values (signed zeros aside).
-            let general = chain.with_general_frames();
-            let mut mg = DMatrix::zeros(n, n);
-            crba_kernel(&general, &x, &mut ic, &mut mg, |_| RevoluteZ);
-            assert_eq!(mg, mz, "{name}: M");
             let mut taus = Vec::new();
             for dense in [false, true] {
                 let z6 = Vector6::zeros();
@@ -1065,17 +1033,6 @@ mod tests {
             for (a, b) in taus[0].iter().zip(&taus[1]) {
                 close(*a, *b, "τ");
             }
-            let (mut tau_s, mut tau_g) = (DVector::zeros(n), DVector::zeros(n));
-            for (c, out) in [(&chain, &mut tau_s), (&general, &mut tau_g)] {
-                let (qd, vd, vrd, ard) = (
-                    DVector::from_column_slice(&q),
-                    DVector::from_column_slice(&v),
-                    DVector::from_column_slice(&vr),
-                    DVector::from_column_slice(&ar),
-                );
-                *out = c.passivity_torque(&qd, &vd, &vrd, &ard);
-            }
-            assert_eq!(tau_s, tau_g, "{name}: τ");
         }
     }
 
@@ -1267,16 +1224,6 @@ mod tests {
                 for (a, b) in z.iter().zip(&dense) {
                     close(*a, *b, "z-axis fused sweep");
                 }
-                // The structured X_i give the dense ones' values (signed zeros aside).
-                assert!(
-                    l.frames
-                        .iter()
-                        .all(|f| f.rotation != JointRotation::General && f.p_y_zero),
-                    "{name}"
-                );
-                let general = chain.with_general_frames();
-                assert_eq!(all(&general, &x, |_| RevoluteZ), z, "{name}");
-                assert_eq!(all(&general, &x, |i| l.subspaces[i]), dense, "{name}");
             }
         }
     }

@@ -39,7 +39,6 @@ mod dh;
 mod dynamics;
 mod fixed;
 mod pair;
-use pair::JointFrame;
 mod spatial;
 mod urdf;
 
@@ -402,9 +401,6 @@ pub(crate) struct Links<'a> {
     pub(crate) spatial: &'a [SpatialInertia<f64>],
     /// Motion subspaces `S_i` (body frames).
     pub(crate) subspaces: &'a [Vector6<f64>],
-    /// The structure of each `X_i`'s rotation ([`JointFrame::GENERAL`] unless every joint is
-    /// revolute about its z axis).
-    pub(crate) frames: &'a [JointFrame],
 }
 
 /// An immutable serial-chain model: bodies, hand transform, gravity.
@@ -421,8 +417,6 @@ pub struct SerialChain {
     hand_inv: Pose<f64>,
     /// Every joint revolute about its body's z axis (`S_i = [0; e_z]`).
     revolute_z: bool,
-    /// The structure of each `X_i`'s rotation, for the kernels ([`Links::frames`]).
-    frames: Vec<JointFrame>,
 }
 
 impl SerialChain {
@@ -502,17 +496,6 @@ impl SerialChain {
         let revolute_z = bodies
             .iter()
             .all(|b| b.joint == JointType::Revolute && b.axis == Vector3::z());
-        // The structure holds of `X_i = (P R_z(q), p)`, the revolute-z transform.
-        let frames = bodies
-            .iter()
-            .map(|b| {
-                if revolute_z {
-                    JointFrame::of(&b.placement)
-                } else {
-                    JointFrame::GENERAL
-                }
-            })
-            .collect();
         let chain = Self {
             name,
             bodies,
@@ -522,7 +505,6 @@ impl SerialChain {
             spatial,
             subspaces,
             revolute_z,
-            frames,
         };
         chain.check_inertia_at_zero()?;
         Ok(chain)
@@ -572,22 +554,12 @@ impl SerialChain {
             bodies: &self.bodies[..n],
             spatial: &self.spatial[..n],
             subspaces: &self.subspaces[..n],
-            frames: &self.frames[..n],
         }
     }
 
     /// `H⁻¹`, the last body's frame in the hand frame.
     pub(crate) fn hand_inverse(&self) -> &Pose<f64> {
         &self.hand_inv
-    }
-
-    /// The chain with every `X_i` taken as dense ([`JointFrame::GENERAL`]), for the tests of
-    /// the structured transforms.
-    #[cfg(test)]
-    pub(crate) fn with_general_frames(&self) -> Self {
-        let mut chain = self.clone();
-        chain.frames.fill(JointFrame::GENERAL);
-        chain
     }
 
     /// Every `S_i = [0; e_z]` (the kernels then skip the zero terms).

@@ -52,27 +52,16 @@ impl<S: Real> SpatialInertia<S> {
     #[inline(always)]
     pub(crate) fn expressed_in_parent(&self, x: &Pose<S>) -> Self {
         let r = &x.r;
-        let ri = r * self.i_o;
-        self.parallel_axis(&x.p, r * self.h, |a, b| {
-            ri[(a, 0)] * r[(b, 0)] + ri[(a, 1)] * r[(b, 1)] + ri[(a, 2)] * r[(b, 2)]
-        })
-    }
-
-    /// [`Self::expressed_in_parent`] from its rotated parts: `rh = R h` and `rir(a, b) =
-    /// (R I_o Rᵀ)_ab` (read for `b ≥ a`).
-    #[inline(always)]
-    pub(crate) fn parallel_axis(
-        &self,
-        p: &Vector3<S>,
-        rh: Vector3<S>,
-        rir: impl Fn(usize, usize) -> S,
-    ) -> Self {
+        let rh = r * self.h;
+        let p = &x.p;
         let rhm = rh + p * self.m;
         let diag = p.dot(&rh) * c::<S>(2.0) + p.norm_squared() * self.m;
+        let ri = r * self.i_o;
         let mut i_o = Matrix3::zeros();
         for a in 0..3 {
             for b in a..3 {
-                let off = rir(a, b) - rh[a] * p[b] - p[a] * rhm[b];
+                let rir = ri[(a, 0)] * r[(b, 0)] + ri[(a, 1)] * r[(b, 1)] + ri[(a, 2)] * r[(b, 2)];
+                let off = rir - rh[a] * p[b] - p[a] * rhm[b];
                 let e = if a == b { off + diag } else { off };
                 i_o[(a, b)] = e;
                 i_o[(b, a)] = e;
@@ -124,10 +113,6 @@ pub(crate) fn force_to_parent<S: Real>(x: &Pose<S>, f: &Vector6<S>) -> Vector6<S
 
 /// A joint's motion subspace `S` (body frame) in the products the chain kernels take.
 pub(crate) trait Subspace<S: Real>: Copy {
-    /// Whether the joint transforms are the revolute-z ones, `X_i = (P R_z(q), p)`, whose
-    /// structure ([`super::pair::JointFrame`]) the kernels may use: the kernels of the dense
-    /// subspaces compile only the dense transforms.
-    const REVOLUTE_Z: bool = false;
     /// `S a`.
     fn times(&self, a: S) -> Vector6<S>;
     /// `Sᵀ m`.
@@ -277,7 +262,6 @@ impl<S: Real> Subspace<S> for Vector6<S> {
 pub(crate) struct RevoluteZ;
 
 impl<S: Real> Subspace<S> for RevoluteZ {
-    const REVOLUTE_Z: bool = true;
     #[inline(always)]
     fn times(&self, a: S) -> Vector6<S> {
         let z = S::zero();
