@@ -322,7 +322,9 @@ pub(crate) fn constraint_vjp<P: OcpProblem>(
     }
 }
 
-/// Terminal gradient: the user's hand-written path if it answers, else AD.
+/// Terminal gradient: the user's hand-written path if it answers, else AD (not compiled for a
+/// problem whose hand-written path always answers: [`OcpProblem::TERMINAL_GRADIENT_ALWAYS`]; a
+/// `false` from it then gives NaN).
 #[inline]
 pub(crate) fn terminal_gradient<P: OcpProblem>(
     p: &P,
@@ -332,7 +334,11 @@ pub(crate) fn terminal_gradient<P: OcpProblem>(
     g: &mut [f64],
 ) {
     if !p.terminal_gradient(t, x, g) {
-        ad.terminal_gradient(p, t, x, g);
+        if const { P::TERMINAL_GRADIENT_ALWAYS } {
+            g.fill(f64::NAN);
+        } else {
+            ad.terminal_gradient(p, t, x, g);
+        }
     }
 }
 

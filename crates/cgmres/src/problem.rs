@@ -195,6 +195,14 @@ pub trait OcpProblem {
     /// the true size is safe: AD then runs wider than it needs.
     const AD_MIN_VARIABLES: usize = 0;
 
+    /// Whether [`terminal_gradient`](OcpProblem::terminal_gradient) answers at every point
+    /// (default `false`). With `true` the solver compiles no AD of
+    /// [`terminal_cost`](OcpProblem::terminal_cost) for the problem (for a large model, a sizeable
+    /// share of its build time), and a `false` from `terminal_gradient` gives a NaN gradient,
+    /// which the solver reports as a non-finite residual. [`check_derivatives`](crate::check_derivatives)
+    /// still compares the hand-written gradient with AD.
+    const TERMINAL_GRADIENT_ALWAYS: bool = false;
+
     /// Continuous dynamics `dx = f(t, x, u)`; `x.len() = dx.len() = n_x`, `u.len() = n_u`.
     fn dynamics<S: Real>(&self, t: S, x: &[S], u: &[S], dx: &mut [S]);
 
@@ -372,7 +380,7 @@ pub trait OcpProblem {
     }
 
     /// Optional hand-written terminal gradient `grad = ∂φ/∂x(t, x)ᵀ`; return `false` (default)
-    /// to use AD.
+    /// to use AD (unless [`TERMINAL_GRADIENT_ALWAYS`](OcpProblem::TERMINAL_GRADIENT_ALWAYS)).
     fn terminal_gradient(&self, _t: f64, _x: &[f64], _grad: &mut [f64]) -> bool {
         false
     }

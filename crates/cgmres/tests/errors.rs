@@ -304,6 +304,58 @@ fn non_finite_model_output_is_reported() {
     assert!(s.solution().iter().all(|v| v.is_finite()));
 }
 
+/// [`ok_problem`] with a hand-written terminal gradient declared to answer everywhere
+/// (`TERMINAL_GRADIENT_ALWAYS`, so the solver compiles no AD of the terminal cost for it);
+/// `answers: false` breaks that promise.
+#[derive(Clone, Copy, Debug)]
+struct HandTerminal {
+    answers: bool,
+}
+
+impl OcpProblem for HandTerminal {
+    type StageRecord = ();
+    const TERMINAL_GRADIENT_ALWAYS: bool = true;
+    fn state_dim(&self) -> usize {
+        1
+    }
+    fn input_dim(&self) -> usize {
+        1
+    }
+    fn dynamics<S: Real>(&self, t: S, x: &[S], u: &[S], dx: &mut [S]) {
+        ok_problem().dynamics(t, x, u, dx)
+    }
+    fn stage_cost<S: Real>(&self, t: S, x: &[S], u: &[S]) -> S {
+        ok_problem().stage_cost(t, x, u)
+    }
+    fn terminal_cost<S: Real>(&self, t: S, x: &[S]) -> S {
+        ok_problem().terminal_cost(t, x)
+    }
+    fn terminal_gradient(&self, _t: f64, x: &[f64], grad: &mut [f64]) -> bool {
+        grad[0] = 2.0 * x[0];
+        self.answers
+    }
+}
+
+#[test]
+fn a_terminal_gradient_declared_always_replaces_ad() {
+    // Kept: the same updates as with AD of the terminal cost (`2 x` either way, exactly).
+    let mut hand = Cgmres::new(HandTerminal { answers: true }, Settings::default()).unwrap();
+    let mut ad = Cgmres::new(ok_problem(), Settings::default()).unwrap();
+    for k in 0..5 {
+        let (t, x) = (0.01 * k as f64, [0.8 - 0.1 * k as f64]);
+        let (a, b) = (hand.update(t, &x).unwrap(), ad.update(t, &x).unwrap());
+        assert_eq!(a.residual_norm, b.residual_norm);
+        assert_eq!(hand.solution(), ad.solution());
+    }
+    // Broken: a `false` gives NaN (there is no AD to fall back on), reported, U kept finite.
+    let mut broken = Cgmres::new(HandTerminal { answers: false }, Settings::default()).unwrap();
+    match broken.update(0.0, &[0.8]) {
+        Err(CgmresError::NonFiniteModel { .. } | CgmresError::NonFiniteStep { .. }) => {}
+        other => panic!("expected a non-finite model or step, got {other:?}"),
+    }
+    assert!(broken.solution().iter().all(|v| v.is_finite()));
+}
+
 #[test]
 fn non_finite_continuation_step_leaves_solution_unchanged() {
     let p = Faulty {

@@ -972,6 +972,10 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
     /// joint): AD compiles only its 16-wide duals.
     const AD_MIN_VARIABLES: usize = 26;
 
+    /// The hand-written terminal gradient answers everywhere: the solver compiles no AD of
+    /// `V` (for the 6-joint arms' 16-wide duals, about a tenth of the library's code).
+    const TERMINAL_GRADIENT_ALWAYS: bool = true;
+
     fn state_dim(&self) -> usize {
         if self.limits.is_some() {
             3 * N + 14
