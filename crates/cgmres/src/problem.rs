@@ -198,9 +198,10 @@ pub trait OcpProblem {
     /// Whether [`terminal_gradient`](OcpProblem::terminal_gradient) answers at every point
     /// (default `false`). With `true` the solver compiles no AD of
     /// [`terminal_cost`](OcpProblem::terminal_cost) for the problem (for a large model, a sizeable
-    /// share of its build time), and a `false` from `terminal_gradient` gives a NaN gradient,
-    /// which the solver reports as a non-finite residual. [`check_derivatives`](crate::check_derivatives)
-    /// still compares the hand-written gradient with AD.
+    /// share of its machine code), and a `false` from `terminal_gradient` gives a NaN gradient,
+    /// which the solver reports as a non-finite model or step error.
+    /// [`check_derivatives`](crate::check_derivatives) still compares the hand-written gradient
+    /// with AD.
     const TERMINAL_GRADIENT_ALWAYS: bool = false;
 
     /// Continuous dynamics `dx = f(t, x, u)`; `x.len() = dx.len() = n_x`, `u.len() = n_u`.

@@ -973,7 +973,8 @@ impl<A: FixedArm<N>, const N: usize> OcpProblem for VisualServoModel<A, N> {
     const AD_MIN_VARIABLES: usize = 26;
 
     /// The hand-written terminal gradient answers everywhere: the solver compiles no AD of
-    /// `V` (for the 6-joint arms' 16-wide duals, about a tenth of the library's code).
+    /// `V` (the chains' 16-wide dual kinetic energy, about a tenth of the library's machine
+    /// code).
     const TERMINAL_GRADIENT_ALWAYS: bool = true;
 
     fn state_dim(&self) -> usize {
