@@ -29,13 +29,13 @@ pub(crate) struct Gmres {
     w: Vec<f64>,
     /// The new Hessenberg column's projections (scratch of [`orthogonalise`]).
     col: Vec<f64>,
-    /// Dot products and norms with four independent partial sums ([`dot`]) instead of the
+    /// Dot products and norms with eight independent partial sums ([`dot`]) instead of the
     /// serial sum: the real-time update's GMRES. The Newton solves keep the serial sum, whose
     /// round-off their tolerance tests were set against.
     lanes: bool,
 }
 
-/// `aᵀb`, with [`dot`]'s four partial sums or serially.
+/// `aᵀb`, with [`dot`]'s eight partial sums or serially.
 #[inline]
 fn dot_with(lanes: bool, a: &[f64], b: &[f64]) -> f64 {
     if lanes {
@@ -45,7 +45,7 @@ fn dot_with(lanes: bool, a: &[f64], b: &[f64]) -> f64 {
     }
 }
 
-/// `‖a‖`, with [`dot`]'s four partial sums or serially.
+/// `‖a‖`, with [`dot`]'s eight partial sums or serially.
 #[inline]
 fn norm_with(lanes: bool, a: &[f64]) -> f64 {
     if lanes {
@@ -70,15 +70,17 @@ macro_rules! dispatch {
     }};
 }
 
-/// `aᵀb` with four independent partial sums (lanes `k mod 4`), so that the compiler can keep
-/// them in one vector register instead of a serial chain of additions.
+/// `aᵀb` with eight independent partial sums (lanes `k mod 8`, the entries past the last
+/// multiple of eight summed serially), so that the compiler can keep them in two 256-bit (or
+/// four 128-bit) registers: two chains of additions, each half as long as one register's would
+/// be (Gram–Schmidt's projections are latency-bound: [`orthogonalise`]).
 #[inline]
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     dispatch!(dot_kernel(a, b))
 }
 
-/// The AVX builds of the kernels (see `dispatch!`): the portable loops with the four lanes in
-/// one 256-bit register, written with intrinsics (the compiler keeps two 128-bit ones).
+/// The AVX builds of the kernels (see `dispatch!`): the portable loops with the eight lanes in
+/// two 256-bit registers, written with intrinsics (the compiler keeps four 128-bit ones).
 #[cfg(target_arch = "x86_64")]
 mod avx {
     use std::arch::x86_64::{
@@ -102,46 +104,70 @@ mod avx {
         unsafe { _mm256_storeu_pd(chunk.as_mut_ptr(), v) }
     }
 
-    /// The portable kernels' final sum of the lanes, `(a₀ + a₂) + (a₁ + a₃)`.
+    /// A chunk of eight entries (from `chunks_exact(8)`) as two registers (lanes 0–3, 4–7).
     #[inline(always)]
-    fn lanes_sum(acc: __m256d) -> f64 {
+    fn load2(chunk: &[f64]) -> (__m256d, __m256d) {
+        (load(&chunk[..4]), load(&chunk[4..]))
+    }
+
+    /// The portable kernels' final sum of the eight lanes ([`super::lanes_sum`]) from
+    /// `s = lo + hi` (lane by lane, by the caller): `(s₀ + s₂) + (s₁ + s₃)`.
+    #[inline(always)]
+    fn lanes_sum(s: __m256d) -> f64 {
         let mut l = [0.0f64; 4];
-        store(&mut l, acc);
+        store(&mut l, s);
         (l[0] + l[2]) + (l[1] + l[3])
     }
 
     /// [`super::dot_kernel`] for AVX.
     #[target_feature(enable = "avx")]
     pub(super) fn dot_kernel(a: &[f64], b: &[f64]) -> f64 {
-        let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+        let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
         let (ra, rb) = (ca.remainder(), cb.remainder());
-        let mut acc = _mm256_setzero_pd();
+        let (mut lo, mut hi) = (_mm256_setzero_pd(), _mm256_setzero_pd());
         for (x, y) in ca.zip(cb) {
-            acc = _mm256_add_pd(acc, _mm256_mul_pd(load(x), load(y)));
+            let ((x0, x1), (y0, y1)) = (load2(x), load2(y));
+            lo = _mm256_add_pd(lo, _mm256_mul_pd(x0, y0));
+            hi = _mm256_add_pd(hi, _mm256_mul_pd(x1, y1));
         }
         let mut tail = 0.0;
         for (x, y) in ra.iter().zip(rb) {
             tail += x * y;
         }
-        lanes_sum(acc) + tail
+        lanes_sum(_mm256_add_pd(lo, hi)) + tail
     }
 
     /// [`super::sub_scaled_then_dot_kernel`] for AVX.
     #[target_feature(enable = "avx")]
     fn sub_scaled_then_dot_kernel(w: &mut [f64], h: f64, v: &[f64], u: Option<&[f64]>) -> f64 {
         let hv = _mm256_set1_pd(h);
-        let mut acc = _mm256_setzero_pd();
+        let (mut lo, mut hi) = (_mm256_setzero_pd(), _mm256_setzero_pd());
         let mut tail = 0.0;
-        let (mut cw, cv) = (w.chunks_exact_mut(4), v.chunks_exact(4));
+        let (mut cw, cv) = (w.chunks_exact_mut(8), v.chunks_exact(8));
         let rv = cv.remainder();
+        // `x − h y`, stored in the chunk `x` of `w` (a macro: a closure would not inherit the
+        // function's target feature).
+        macro_rules! update {
+            ($x:expr, $y:expr) => {{
+                let ((x0, x1), (y0, y1)) = (load2($x), load2($y));
+                let xn = (
+                    _mm256_sub_pd(x0, _mm256_mul_pd(hv, y0)),
+                    _mm256_sub_pd(x1, _mm256_mul_pd(hv, y1)),
+                );
+                store(&mut $x[..4], xn.0);
+                store(&mut $x[4..], xn.1);
+                xn
+            }};
+        }
         match u {
             Some(u) => {
-                let cu = u.chunks_exact(4);
+                let cu = u.chunks_exact(8);
                 let ru = cu.remainder();
                 for ((x, y), z) in (&mut cw).zip(cv).zip(cu) {
-                    let xn = _mm256_sub_pd(load(x), _mm256_mul_pd(hv, load(y)));
-                    store(x, xn);
-                    acc = _mm256_add_pd(acc, _mm256_mul_pd(xn, load(z)));
+                    let (x0, x1) = update!(x, y);
+                    let (z0, z1) = load2(z);
+                    lo = _mm256_add_pd(lo, _mm256_mul_pd(x0, z0));
+                    hi = _mm256_add_pd(hi, _mm256_mul_pd(x1, z1));
                 }
                 for ((x, &y), &z) in cw.into_remainder().iter_mut().zip(rv).zip(ru) {
                     *x -= h * y;
@@ -150,9 +176,9 @@ mod avx {
             }
             None => {
                 for (x, y) in (&mut cw).zip(cv) {
-                    let xn = _mm256_sub_pd(load(x), _mm256_mul_pd(hv, load(y)));
-                    store(x, xn);
-                    acc = _mm256_add_pd(acc, _mm256_mul_pd(xn, xn));
+                    let (x0, x1) = update!(x, y);
+                    lo = _mm256_add_pd(lo, _mm256_mul_pd(x0, x0));
+                    hi = _mm256_add_pd(hi, _mm256_mul_pd(x1, x1));
                 }
                 for (x, &y) in cw.into_remainder().iter_mut().zip(rv) {
                     *x -= h * y;
@@ -160,7 +186,7 @@ mod avx {
                 }
             }
         }
-        lanes_sum(acc) + tail
+        lanes_sum(_mm256_add_pd(lo, hi)) + tail
     }
 
     /// [`super::orthogonalise_kernel`] for AVX.
@@ -206,11 +232,11 @@ mod avx {
 #[inline(always)]
 fn dot_kernel(a: &[f64], b: &[f64]) -> f64 {
     debug_assert_eq!(a.len(), b.len());
-    let mut acc = [0.0f64; 4];
-    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let mut acc = [0.0f64; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
     let (ra, rb) = (ca.remainder(), cb.remainder());
     for (x, y) in ca.zip(cb) {
-        for k in 0..4 {
+        for k in 0..8 {
             acc[k] += x[k] * y[k];
         }
     }
@@ -218,7 +244,20 @@ fn dot_kernel(a: &[f64], b: &[f64]) -> f64 {
     for (x, y) in ra.iter().zip(rb) {
         tail += x * y;
     }
-    (acc[0] + acc[2]) + (acc[1] + acc[3]) + tail
+    lanes_sum(&acc) + tail
+}
+
+/// The eight partial sums' total, in the order the AVX build adds its two registers' lanes:
+/// `s_k = a_k + a_{k+4}`, then `(s₀ + s₂) + (s₁ + s₃)`.
+#[inline(always)]
+fn lanes_sum(acc: &[f64; 8]) -> f64 {
+    let s = [
+        acc[0] + acc[4],
+        acc[1] + acc[5],
+        acc[2] + acc[6],
+        acc[3] + acc[7],
+    ];
+    (s[0] + s[2]) + (s[1] + s[3])
 }
 
 /// `w ← w − h v`, then `wᵀu` (or `wᵀw` without `u`) in the same pass, with [`dot`]'s partial
@@ -227,17 +266,17 @@ fn dot_kernel(a: &[f64], b: &[f64]) -> f64 {
 #[inline(always)]
 fn sub_scaled_then_dot_kernel(w: &mut [f64], h: f64, v: &[f64], u: Option<&[f64]>) -> f64 {
     debug_assert_eq!(w.len(), v.len());
-    let mut acc = [0.0f64; 4];
+    let mut acc = [0.0f64; 8];
     let mut tail = 0.0;
-    let (mut cw, cv) = (w.chunks_exact_mut(4), v.chunks_exact(4));
+    let (mut cw, cv) = (w.chunks_exact_mut(8), v.chunks_exact(8));
     let rv = cv.remainder();
     match u {
         Some(u) => {
             debug_assert_eq!(u.len(), v.len());
-            let cu = u.chunks_exact(4);
+            let cu = u.chunks_exact(8);
             let ru = cu.remainder();
             for ((x, y), z) in (&mut cw).zip(cv).zip(cu) {
-                for k in 0..4 {
+                for k in 0..8 {
                     x[k] -= h * y[k];
                     acc[k] += x[k] * z[k];
                 }
@@ -249,7 +288,7 @@ fn sub_scaled_then_dot_kernel(w: &mut [f64], h: f64, v: &[f64], u: Option<&[f64]
         }
         None => {
             for (x, y) in (&mut cw).zip(cv) {
-                for k in 0..4 {
+                for k in 0..8 {
                     x[k] -= h * y[k];
                     acc[k] += x[k] * x[k];
                 }
@@ -260,7 +299,7 @@ fn sub_scaled_then_dot_kernel(w: &mut [f64], h: f64, v: &[f64], u: Option<&[f64]
             }
         }
     }
-    (acc[0] + acc[2]) + (acc[1] + acc[3]) + tail
+    lanes_sum(&acc) + tail
 }
 
 /// Modified Gram–Schmidt of `w` against the `k + 1 = h.len()` basis vectors at the start of
@@ -352,7 +391,7 @@ impl Gmres {
         }
     }
 
-    /// [`Gmres::new`] with the four-lane dot products (the real-time update).
+    /// [`Gmres::new`] with the eight-lane dot products (the real-time update).
     pub(crate) fn with_lanes(n: usize, kmax: usize) -> Self {
         Self {
             lanes: true,
@@ -363,7 +402,27 @@ impl Gmres {
     /// Solves `A x = b` approximately with at most `k_max` Arnoldi steps from the initial guess
     /// in `x` (overwritten with the result). `apply(v, out)` writes `out = A v`. Stops early on
     /// breakdown, when the relative residual drops below `tol`, or when `deadline` passes.
+    ///
+    /// Runs in the AVX build where [`crate::simd`] chooses it, `apply`'s own loops included
+    /// where the compiler inlines it (the sweeps it calls choose their build themselves): the
+    /// element-wise loops then take 256-bit registers, with the same operations.
     pub(crate) fn solve(
+        &mut self,
+        apply: impl FnMut(&[f64], &mut [f64]),
+        b: &[f64],
+        x: &mut [f64],
+        tol: f64,
+        deadline: Option<Instant>,
+    ) -> GmresOutcome {
+        crate::simd::run(
+            #[inline(always)]
+            || self.solve_in_build(apply, b, x, tol, deadline),
+        )
+    }
+
+    /// The body of [`Gmres::solve`].
+    #[inline(always)]
+    fn solve_in_build(
         &mut self,
         mut apply: impl FnMut(&[f64], &mut [f64]),
         b: &[f64],
@@ -502,7 +561,7 @@ mod tests {
 
     #[test]
     fn dot_matches_the_serial_sum_for_every_remainder() {
-        for n in 0..13 {
+        for n in 0..20 {
             let a: Vec<f64> = (0..n).map(|k| 0.5 + k as f64).collect();
             let b: Vec<f64> = (0..n).map(|k| 1.0 - 0.25 * k as f64).collect();
             let serial: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
@@ -516,7 +575,7 @@ mod tests {
 
     #[test]
     fn fused_update_and_dot_match_the_two_passes_bitwise() {
-        for n in 0..13 {
+        for n in 0..20 {
             let w0: Vec<f64> = (0..n).map(|k| (0.3 * k as f64).sin() + 0.1).collect();
             let v: Vec<f64> = (0..n).map(|k| 1.0 / (1.0 + k as f64)).collect();
             let u: Vec<f64> = (0..n).map(|k| (0.7 * k as f64).cos()).collect();
@@ -546,7 +605,7 @@ mod tests {
             eprintln!("no AVX on this CPU: only the portable kernels run");
             return;
         }
-        for n in [0, 1, 3, 4, 5, 7, 8, 13, 41, 280] {
+        for n in [0, 1, 3, 4, 5, 7, 8, 9, 12, 13, 15, 16, 41, 280] {
             let basis: Vec<f64> = (0..4 * n)
                 .map(|k| (0.37 * k as f64).sin() / (1.0 + 0.01 * k as f64))
                 .collect();

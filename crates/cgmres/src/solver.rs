@@ -95,8 +95,11 @@ pub(crate) fn check_len(what: &'static str, v: &[f64], expected: usize) -> Resul
     }
 }
 
+/// Whether every entry of `v` is finite.
 fn all_finite(v: &[f64]) -> bool {
-    v.iter().all(|a| a.is_finite())
+    // Chunks without an early exit inside, so that the test of a chunk is vectorised.
+    v.chunks(16)
+        .all(|c| c.iter().fold(true, |ok, a| ok & a.is_finite()))
 }
 
 impl<P: OcpProblem> Cgmres<P> {

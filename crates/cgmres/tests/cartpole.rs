@@ -125,8 +125,8 @@ fn cartpole_swings_up_single_shooting_kmax5() {
 
 /// Multiple shooting at the benchmark's k_max = 5: swings up, ‖F‖ tiny after the swing, but the
 /// bound is overshot during the swing, by an amount that round-off moves: 15.08 with the serial
-/// GMRES dot product, 15.53 with the four-lane one of issue #15 (nothing else in multiple
-/// shooting changed), so the bound is that of single shooting.
+/// GMRES dot product, 15.53 with four lanes, 15.06 with the eight lanes of issue #15 (nothing
+/// else in multiple shooting changed), so the bound is that of single shooting.
 #[test]
 fn cartpole_swings_up_multiple_shooting_kmax5() {
     let mut s = Cgmres::new(CartPoleHand, settings(Shooting::Multiple, 5, 100)).unwrap();
