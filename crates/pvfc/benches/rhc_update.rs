@@ -304,11 +304,12 @@ fn bench_stage(c: &mut Criterion) {
     g.finish();
 }
 
-/// `puma-3d` planning without its joint ranges (the figures before and after the restructuring
-/// compare this OCP).
+/// `puma-3d` planning without its joint ranges, at k_max = 3 (the figures before and after the
+/// restructuring compare this OCP, and at the k_max the scenario shipped with until #15).
 fn puma() -> Setup {
     let mut s = Scenario::load("puma-3d").expect("embedded scenario");
     s.rhc.constraints.enabled = false;
+    s.rhc.kmax = 3;
     s.build().expect("valid")
 }
 

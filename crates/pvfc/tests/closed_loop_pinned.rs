@@ -46,7 +46,32 @@ const PAPER_SIM_LIMITS: (f64, &[f64]) = (
     0.47239923049800164,
     &[0.8134222285016028, -1.3220397573495206],
 );
+/// puma-3d as shipped (k_max = 5).
 const PUMA_3D: (f64, &[f64]) = (
+    0.07926717370366175,
+    &[
+        -0.28119998472645397,
+        0.8071000002998915,
+        -3.3547999795781074,
+        0.16640051259011868,
+        0.5164992580676611,
+        0.19779938876604083,
+    ],
+);
+/// ur5-3d as shipped (k_max = 5).
+const UR5_3D: (f64, &[f64]) = (
+    0.0582878565953633,
+    &[
+        0.29329917537165767,
+        -1.230800977645139,
+        1.74620238049959,
+        -0.03270165072949422,
+        1.5498991229388004,
+        -0.3609003916896259,
+    ],
+);
+/// puma-3d at k_max = 3 (shipped until k_max = 5 met its time budget).
+const PUMA_3D_KMAX3: (f64, &[f64]) = (
     0.08217060229763931,
     &[
         -0.2811999810441151,
@@ -57,7 +82,8 @@ const PUMA_3D: (f64, &[f64]) = (
         0.1977993474612513,
     ],
 );
-const UR5_3D: (f64, &[f64]) = (
+/// ur5-3d at k_max = 3.
+const UR5_3D_KMAX3: (f64, &[f64]) = (
     0.061808328487106864,
     &[
         0.29329917126752686,
@@ -68,7 +94,8 @@ const UR5_3D: (f64, &[f64]) = (
         -0.3609003938798259,
     ],
 );
-/// puma-3d with `[rhc.constraints] enabled = false` (the joint limits left to the plant).
+/// puma-3d at k_max = 3 with `[rhc.constraints] enabled = false` (the joint limits left to the
+/// plant).
 const PUMA_3D_WITHOUT_CONSTRAINTS: (f64, &[f64]) = (
     0.07464799687305415,
     &[
@@ -95,29 +122,43 @@ fn paper_sim_limits_closed_loop_is_pinned() {
 }
 
 /// Not to 1e-9, like paper-sim-limits: with its limits in the OCP this closed loop amplifies
-/// round-off too (measured: ζ changed by 1e-12 relative moves J_I by 5.2e-4 relative, by 1e-9
-/// by 1.5e-4; the constraints' reverse pass fused into the stage gradient, the same derivative
-/// to 7e-15, by 7.0e-4; one initial joint angle moved by one ulp, by up to 3.4e-3, see
-/// `docs/robots.md`). The same arm without the constraints is pinned to 1e-9 below (there ζ
-/// changed by 1e-9 moves J_I by 3e-11, and one ulp of an initial angle by at most 1.7e-12).
+/// round-off too. At the shipped k_max = 5 one initial joint angle moved by one ulp moves J_I by
+/// −3e-5 … +5e-5 relative (`docs/robots.md`), so it is pinned to 1e-3; at k_max = 3 by up to
+/// 3.4e-3 (and ζ changed by 1e-12 relative by 5.2e-4), so there to 1e-2. The same arm without
+/// the constraints is pinned to 1e-9 below (there ζ changed by 1e-9 moves J_I by 3e-11, and one
+/// ulp of an initial angle by at most 1.7e-12).
 #[test]
 fn puma_3d_closed_loop_is_pinned() {
-    assert_pinned("puma-3d", PUMA_3D, 1e-2);
+    assert_pinned("puma-3d", PUMA_3D, 1e-3);
+}
+
+#[test]
+fn puma_3d_at_kmax_3_is_pinned() {
+    assert_pinned_with("puma-3d", |s| s.rhc.kmax = 3, PUMA_3D_KMAX3, 1e-2);
 }
 
 #[test]
 fn puma_3d_without_constraints_is_pinned() {
     assert_pinned_with(
         "puma-3d",
-        |s| s.rhc.constraints.enabled = false,
+        |s| {
+            s.rhc.kmax = 3;
+            s.rhc.constraints.enabled = false;
+        },
         PUMA_3D_WITHOUT_CONSTRAINTS,
         1e-9,
     );
 }
 
 /// Not to 1e-9, like puma-3d: with the UR5's torque, speed and range limits in the OCP, one ulp
-/// of one initial joint angle moves J_I by up to 4.7e-3 relative (`docs/robots.md`).
+/// of one initial joint angle moves J_I by less than 3e-5 relative at the shipped k_max = 5 and by
+/// up to 4.7e-3 at k_max = 3 (`docs/robots.md`).
 #[test]
 fn ur5_3d_closed_loop_is_pinned() {
-    assert_pinned("ur5-3d", UR5_3D, 1e-2);
+    assert_pinned("ur5-3d", UR5_3D, 1e-3);
+}
+
+#[test]
+fn ur5_3d_at_kmax_3_is_pinned() {
+    assert_pinned_with("ur5-3d", |s| s.rhc.kmax = 3, UR5_3D_KMAX3, 1e-2);
 }
