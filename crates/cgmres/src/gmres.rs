@@ -73,7 +73,8 @@ macro_rules! dispatch {
 /// `aᵀb` with eight independent partial sums (lanes `k mod 8`, the entries past the last
 /// multiple of eight summed serially), so that the compiler can keep them in two 256-bit (or
 /// four 128-bit) registers: two chains of additions, each half as long as one register's would
-/// be (Gram–Schmidt's projections are latency-bound: [`orthogonalise`]).
+/// be. (Measured on Zen 5: Gram–Schmidt's share of the paper update's profile fell only from
+/// 7.3 to 6.7 %, so the chains are not all of its cost.)
 #[inline]
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     dispatch!(dot_kernel(a, b))
