@@ -215,17 +215,17 @@ mod avx {
         if n == 0 {
             return;
         }
-        for (&yj, vj) in y.iter().zip(basis.chunks_exact(n)) {
-            let yv = _mm256_set1_pd(yj);
-            let (mut cx, cv) = (x.chunks_exact_mut(4), vj.chunks_exact(4));
-            let rv = cv.remainder();
-            for (a, b) in (&mut cx).zip(cv) {
-                store(a, _mm256_add_pd(load(a), _mm256_mul_pd(yv, load(b))));
+        let mut cx = x.chunks_exact_mut(4);
+        let mut i = 0;
+        for a in &mut cx {
+            let mut s = load(a);
+            for (&yj, vj) in y.iter().zip(basis.chunks_exact(n)) {
+                s = _mm256_add_pd(s, _mm256_mul_pd(_mm256_set1_pd(yj), load(&vj[i..i + 4])));
             }
-            for (xi, &vi) in cx.into_remainder().iter_mut().zip(rv) {
-                *xi += yj * vi;
-            }
+            store(a, s);
+            i += 4;
         }
+        super::add_combination_tail(cx.into_remainder(), i, basis, y);
     }
 }
 
@@ -338,7 +338,8 @@ fn gram_schmidt(
 }
 
 /// `x ← x + Σ_j y_j v_j`, the basis vectors `v_j` of length `x.len()` at the start of `basis`
-/// (one per entry of `y`), added one after the other.
+/// (one per entry of `y`), each entry's terms added in the order of `y` (the values of adding one
+/// vector after the other), in one pass over `x` in chunks of four.
 #[inline]
 fn add_combination(x: &mut [f64], basis: &[f64], y: &[f64]) {
     dispatch!(add_combination_kernel(x, basis, y))
@@ -351,11 +352,40 @@ fn add_combination_kernel(x: &mut [f64], basis: &[f64], y: &[f64]) {
     if n == 0 {
         return;
     }
-    for (&yj, vj) in y.iter().zip(basis.chunks_exact(n)) {
-        for (xi, &vi) in x.iter_mut().zip(vj) {
-            *xi += yj * vi;
+    let mut cx = x.chunks_exact_mut(4);
+    let mut i = 0;
+    for a in &mut cx {
+        let mut s: [f64; 4] = a.try_into().expect("a chunk of four");
+        for (&yj, vj) in y.iter().zip(basis.chunks_exact(n)) {
+            for (sk, &vk) in s.iter_mut().zip(&vj[i..i + 4]) {
+                *sk += yj * vk;
+            }
+        }
+        a.copy_from_slice(&s);
+        i += 4;
+    }
+    add_combination_tail(cx.into_remainder(), i, basis, y);
+}
+
+/// [`add_combination`] of the last `x.len() < 4` entries, which start at entry `start` of the
+/// vectors of length `n = start + x.len()`.
+#[inline(always)]
+fn add_combination_tail(x: &mut [f64], start: usize, basis: &[f64], y: &[f64]) {
+    let n = start + x.len();
+    for (e, xe) in x.iter_mut().enumerate() {
+        for (&yj, vj) in y.iter().zip(basis.chunks_exact(n)) {
+            *xe += yj * vj[start + e];
         }
     }
+}
+
+/// Whether every entry of `a` is zero (`±0`; a NaN is not): in chunks without an early exit
+/// inside, so that the test of a chunk is vectorised (the branchy scan of the whole initial
+/// guess was 0.2 % of the paper update's profile).
+#[inline]
+fn all_zero(a: &[f64]) -> bool {
+    a.chunks(16)
+        .all(|c| c.iter().fold(true, |zero, &v| zero & (v == 0.0)))
 }
 
 /// `a ← a · s`.
@@ -364,14 +394,15 @@ fn scale_by(a: &mut [f64], s: f64) {
     a.iter_mut().for_each(|v| *v *= s);
 }
 
-/// `‖a‖` by a serial sum (the residual norms reported and the initial solves' tests).
+/// `‖a‖` by a serial sum (the Newton and descent solves' residuals and tests).
 pub(crate) fn norm(a: &[f64]) -> f64 {
     a.iter().map(|v| v * v).sum::<f64>().sqrt()
 }
 
-/// `‖a‖` with [`dot`]'s independent partial sums.
+/// `‖a‖` with [`dot`]'s independent partial sums (the real-time update: its GMRES and the
+/// residual norm it reports).
 #[inline]
-fn norm_fast(a: &[f64]) -> f64 {
+pub(crate) fn norm_fast(a: &[f64]) -> f64 {
     dot(a, a).sqrt()
 }
 
@@ -438,7 +469,7 @@ impl Gmres {
         debug_assert_eq!(x.len(), n);
         let bnorm = norm_with(lanes, b);
         // r0 = b − A x0
-        let applied_initial_guess = x.iter().any(|&v| v != 0.0);
+        let applied_initial_guess = !all_zero(x);
         if applied_initial_guess {
             apply(x, &mut self.w);
             for (r, (&bi, &ai)) in self.basis[..n].iter_mut().zip(b.iter().zip(&self.w)) {
@@ -639,6 +670,29 @@ mod tests {
         }
     }
 
+    /// `x + V y` in one pass gives the values of adding `y_j v_j` one vector after the other,
+    /// bitwise, for every remainder length.
+    #[test]
+    fn add_combination_matches_the_vector_by_vector_passes_bitwise() {
+        for n in [0, 1, 3, 4, 5, 8, 11, 23, 280] {
+            let basis: Vec<f64> = (0..5 * n).map(|k| (0.43 * k as f64).sin() * 1.7).collect();
+            let x0: Vec<f64> = (0..n).map(|k| 0.3 - (0.9 * k as f64).cos()).collect();
+            for k in 0..=5 {
+                let y: Vec<f64> = (0..k).map(|j| 1.1 - 0.7 * j as f64).collect();
+                let mut expected = x0.clone();
+                for (j, &yj) in y.iter().enumerate() {
+                    for (xi, &vi) in expected.iter_mut().zip(&basis[j * n..(j + 1) * n]) {
+                        *xi += yj * vi;
+                    }
+                }
+                let mut x = x0.clone();
+                add_combination(&mut x, &basis, &y);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&x), bits(&expected), "n = {n}, k = {k}");
+            }
+        }
+    }
+
     /// The fused Gram–Schmidt gives the values of the textbook loop (separate projection and
     /// update passes), bitwise.
     #[test]
@@ -662,6 +716,23 @@ mod tests {
             }
             assert_eq!(w, two, "k = {k}");
             assert_eq!(sq.to_bits(), dot_kernel(&two, &two).to_bits(), "k = {k}");
+        }
+    }
+
+    #[test]
+    fn all_zero_finds_any_entry_that_is_not_zero() {
+        for n in [0, 1, 15, 16, 17, 40] {
+            let mut a = vec![0.0; n];
+            assert!(all_zero(&a), "n = {n}");
+            for i in 0..n {
+                a[i] = -0.0;
+                assert!(all_zero(&a), "n = {n}, -0 at {i}");
+                for v in [1e-300, -2.0, f64::NAN, f64::INFINITY] {
+                    a[i] = v;
+                    assert!(!all_zero(&a), "n = {n}, {v} at {i}");
+                }
+                a[i] = 0.0;
+            }
         }
     }
 

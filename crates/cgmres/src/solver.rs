@@ -4,7 +4,7 @@ use std::time::{Duration, Instant};
 
 use crate::core::Core;
 use crate::error::CgmresError;
-use crate::gmres::{norm, Gmres, GmresOutcome};
+use crate::gmres::{norm, norm_fast, Gmres, GmresOutcome};
 use crate::problem::{Barrier, InputBound, OcpProblem};
 use crate::settings::{Settings, Shooting};
 
@@ -559,9 +559,9 @@ impl<P: OcpProblem> Cgmres<P> {
             );
             self.pred[..nx].copy_from_slice(x);
             self.pred[nx..].copy_from_slice(&self.xs_ms);
-            let a = norm(&self.f0);
-            let b = norm(&self.fx);
-            let c = norm(&self.fl);
+            let a = norm_fast(&self.f0);
+            let b = norm_fast(&self.fx);
+            let c = norm_fast(&self.fl);
             (a * a + b * b + c * c).sqrt()
         } else {
             self.core.sweep(
@@ -573,7 +573,7 @@ impl<P: OcpProblem> Cgmres<P> {
                 &mut self.lams,
                 &mut self.f0,
             );
-            norm(&self.f0)
+            norm_fast(&self.f0)
         };
         if !all_finite(&self.pred) {
             return Err(CgmresError::NonFiniteModel {

@@ -267,10 +267,15 @@ fn stage_once(
 }
 
 /// One stage of the paper OCP's model work as a residual sweep does it, `step_recorded` then
-/// `stage_gradient_recorded` with that record, at the converged solution's first stage.
+/// `stage_gradient_recorded` with that record, at the converged solution's first stage; then one
+/// whole residual sweep `F(U, x, t)` there (`evaluate_residual`: N steps, the terminal
+/// gradient, N stage gradients, in the build the updates use). An update at the paper's
+/// setting is k_max + 2 = 12 such sweeps plus the solver's own work, so `rhc_update`'s
+/// `paper_T0.02_N20_hand` minus 12 sweeps is the solver overhead with the stage cost as a sweep
+/// pays it.
 fn bench_stage(c: &mut Criterion) {
     let (setup, x) = paper();
-    let solver = converged(paper_model(&setup), settings(0.02, 20, 1e-3, 10, None), &x);
+    let mut solver = converged(paper_model(&setup), settings(0.02, 20, 1e-3, 10, None), &x);
     let p = solver.problem().clone();
     let u = solver.stage_input(0).expect("stage 0").to_vec();
     let dt = 0.02 / 20.0;
@@ -301,7 +306,73 @@ fn bench_stage(c: &mut Criterion) {
             })
         });
     }
+    g.bench_function("paper_residual_sweep", |b| {
+        b.iter(|| {
+            let f = solver.evaluate_residual(0.0, black_box(x)).expect("finite");
+            black_box(f[0])
+        })
+    });
     g.finish();
+}
+
+/// The solver's own work in one update at the paper's setting (T = 0.02 s, N = 20, k_max = 10,
+/// single shooting, at the start state): the time of `iters` updates minus that of
+/// `12 · iters` residual sweeps (`evaluate_residual`, the sweeps an update does, each with its N
+/// stages, the terminal gradient and the sweep's bookkeeping), the two measured back to back
+/// within each sample so that a change in the host's speed affects both. `paper_update` is the
+/// update alone, and the line printed at the end is the median share of the overhead over the
+/// samples of at least 1 ms of updates, each the sample's difference over its own update time.
+fn bench_overhead(c: &mut Criterion) {
+    let (setup, x) = paper();
+    let s = settings(0.02, 20, 1e-3, 10, None);
+    let sweeps_per_update = s.k_max as u64 + 2;
+    let mut updater = converged(paper_model(&setup), s.clone(), &x);
+    let mut sweeper = converged(paper_model(&setup), s, &x);
+    let mut g = c.benchmark_group("rhc_overhead");
+    g.measurement_time(Duration::from_secs(4)).sample_size(30);
+    let mut t = 0.0;
+    let mut shares = Vec::new();
+    g.bench_function("paper_update_minus_12_sweeps", |b| {
+        b.iter_custom(|iters| {
+            let start = std::time::Instant::now();
+            for _ in 0..iters {
+                t += 1e-3;
+                black_box(updater.update(t, black_box(&x)).expect("update"));
+            }
+            let update = start.elapsed();
+            let start = std::time::Instant::now();
+            for _ in 0..iters * sweeps_per_update {
+                let f = sweeper
+                    .evaluate_residual(0.0, black_box(&x))
+                    .expect("finite");
+                black_box(f[0]);
+            }
+            let sweeps = start.elapsed();
+            if update >= Duration::from_millis(1) {
+                // Not the shortest warm-up samples, whose timer resolution would show.
+                shares.push((update.as_secs_f64() - sweeps.as_secs_f64()) / update.as_secs_f64());
+            }
+            update.saturating_sub(sweeps)
+        })
+    });
+    g.bench_function("paper_update", |b| {
+        b.iter(|| {
+            t += 1e-3;
+            black_box(updater.update(t, black_box(&x)).expect("update"))
+        })
+    });
+    g.finish();
+    shares.sort_by(f64::total_cmp);
+    if let Some(median) = shares.get(shares.len() / 2) {
+        eprintln!(
+            "rhc_overhead: the solver's own work is {:.1} % of the update (median of {} samples, \
+             quartiles {:.1} / {:.1} %)",
+            100.0 * median,
+            shares.len(),
+            100.0 * shares[shares.len() / 4],
+            100.0 * shares[3 * shares.len() / 4],
+        );
+    }
 }
 
 /// `puma-3d` planning without its joint ranges, at k_max = 3 (the figures before and after the
@@ -581,6 +652,7 @@ criterion_group!(
     bench,
     bench_closed_loop,
     bench_stage,
+    bench_overhead,
     bench_chains,
     bench_arms_kmax5,
     bench_limits
